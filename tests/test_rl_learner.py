@@ -8,7 +8,15 @@ import pytest
 
 from irldrive.errors import UserError
 from irldrive.rl.config import DQNConfig
-from irldrive.rl.learner import adam_init, clipped_adam_step, dqn_loss, linear_reward, td_target, update_step
+from irldrive.rl.learner import (
+    adam_init,
+    clipped_adam_step,
+    dqn_loss,
+    linear_reward,
+    n_step_return,
+    td_target,
+    update_step,
+)
 from irldrive.rl.network import init_q_network, network_flops
 from irldrive.rl.replay import Batch
 from irldrive.sim.sensors import features_from_bins
@@ -44,6 +52,19 @@ def test_truncation_bootstraps_and_termination_does_not():
     next_q = jnp.array([[2.0, 4.0, 1.0]] * 2)
     y = td_target(reward=jnp.ones(2), terminated=jnp.array([False, True]), next_q_target=next_q, gamma=0.99)
     np.testing.assert_allclose(y, [1.0 + 0.99 * 4.0, 1.0])
+
+
+def test_an_absorbing_collision_is_worth_its_reward_for_ever():
+    next_q = jnp.array([[2.0, 4.0, 1.0]] * 2)
+    y = td_target(
+        reward=jnp.array([1.0, -0.5]),
+        terminated=jnp.array([False, True]),
+        next_q_target=next_q,
+        gamma=0.9,
+        absorbing=True,
+    )
+    # a truncation still bootstraps; the collision: -0.5 * (1 + 0.9 + 0.81 + ...) = -0.5 / 0.1
+    np.testing.assert_allclose(y, [1.0 + 0.9 * 4.0, -5.0], rtol=1e-6)
 
 
 def test_reward_is_w_dot_phi_of_the_bins():
@@ -137,6 +158,8 @@ def test_loss_gradient_does_not_flow_into_the_target():
         ("epsilon_end", 1.5),
         ("learning_starts", 10**9),
         ("double_dqn", "yes"),
+        ("absorbing_collisions", 1),
+        ("n_step", 0),
     ],
 )
 def test_config_rejects_bad_values(field, value):
@@ -146,8 +169,68 @@ def test_config_rejects_bad_values(field, value):
         from_dict(DQNConfig, {field: value}, where="test [dqn]")
 
 
+def test_config_refuses_an_n_step_window_longer_than_the_warm_up():
+    from irldrive.config import from_dict
+
+    with pytest.raises(UserError, match="n_step"):
+        from_dict(DQNConfig, {"n_step": 5, "n_envs": 16, "learning_starts": 64}, where="test [dqn]")
+
+
 def test_config_rejects_unknown_keys():
     from irldrive.config import from_dict
 
     with pytest.raises(UserError, match="learning_rte"):
         from_dict(DQNConfig, {"learning_rte": 1e-3}, where="test [dqn]")
+
+
+def test_n_step_return_on_a_hand_computed_batch():
+    gamma = 0.5
+    rewards = jnp.array([[1.0, 2.0, 4.0], [1.0, 2.0, 4.0], [1.0, 2.0, 4.0]])
+    # row 0: three steps of one episode; row 1: the episode ends at k = 1; row 2: at k = 0
+    done = jnp.array([[False, False, False], [False, True, False], [True, False, True]])
+    ret = n_step_return(rewards, done, gamma)
+    np.testing.assert_allclose(ret.reward, [1 + 0.5 * 2 + 0.25 * 4, 1 + 0.5 * 2, 1.0])
+    np.testing.assert_allclose(ret.discount, [0.125, 0.25, 0.5])
+    np.testing.assert_array_equal(ret.last, [2, 1, 0])
+    np.testing.assert_allclose(ret.last_reward, [4.0, 2.0, 1.0])
+
+
+def test_an_n_step_target_bootstraps_from_the_last_state_and_stops_at_a_collision():
+    # Two transitions of 3 steps: the first runs on, the second collides at k = 1.
+    terminated = jnp.array([False, True])
+    y = td_target(
+        reward=jnp.array([2.0, 3.0]),
+        terminated=terminated,
+        next_q_target=jnp.array([[8.0, 0.0, 0.0], [100.0, 0.0, 0.0]]),
+        gamma=0.5,
+        discount=jnp.array([0.125, 0.25]),
+        last_reward=jnp.array([4.0, 2.0]),
+    )
+    np.testing.assert_allclose(y, [2.0 + 0.125 * 8.0, 3.0])
+    y_abs = td_target(
+        reward=jnp.array([3.0]),
+        terminated=jnp.array([True]),
+        next_q_target=jnp.zeros((1, 3)),
+        gamma=0.5,
+        absorbing=True,
+        discount=jnp.array([0.25]),
+        last_reward=jnp.array([2.0]),
+    )
+    # 1 + 0.5 * 2 (the steps), then 2 for ever from k = 2: 0.25 * 2 / (1 - 0.5)
+    np.testing.assert_allclose(y_abs, [3.0 + 1.0])
+
+
+def test_a_one_step_batch_in_the_n_step_layout_gives_the_one_step_loss():
+    online, target = _net(0), _net(1)
+    batch = _batch(jax.random.key(3), 16)
+    n_step = batch._replace(
+        next_bins=batch.next_bins[:, None, :],
+        terminated=batch.terminated[:, None],
+        done=batch.terminated[:, None],
+    )
+    w = jax.random.normal(jax.random.key(4), (208,))
+    for absorbing in (False, True):
+        config = DQNConfig(hidden=(8, 8), absorbing_collisions=absorbing)
+        a, _ = dqn_loss(online, target, batch, w, config)
+        b, _ = dqn_loss(online, target, n_step, w, config)
+        np.testing.assert_allclose(a, b, rtol=1e-6)

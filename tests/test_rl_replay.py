@@ -52,6 +52,22 @@ def test_sampling_draws_only_stored_transitions_uniformly():
     np.testing.assert_array_equal(np.asarray(batch.next_bins[:, 0]), (i + 1) % 16)
 
 
+def test_n_step_sampling_returns_the_same_roads_following_rows_and_only_complete_ones():
+    # 3 roads per vector step, 5 vector steps in a ring of 12: rows hold the global row number g in
+    # bins[:, 0] (mod 16); road e's next transition is 3 rows on. The ring has wrapped: the oldest row
+    # kept is g = 3, so a 3-step window may start only at g = 3 .. 8.
+    r = replay_init(12, 13)
+    for step in range(5):
+        r = _fill(r, 3 * step, 3)
+    batch = replay_sample(r, jax.random.key(1), 4000, n_step=3, stride=3)
+    first = np.asarray(batch.bins[:, 0])
+    assert set(first.tolist()) == set(range(3, 9))
+    expected = (first[:, None] + 3 * np.arange(3)[None, :] + 1) % 16  # next_bins = bins + 1
+    np.testing.assert_array_equal(np.asarray(batch.next_bins[:, :, 0]), expected)
+    np.testing.assert_array_equal(np.asarray(batch.done), (expected - 1) % 2 == 0)
+    assert batch.next_bins.shape == (4000, 3, 13) and batch.terminated.shape == (4000, 3)
+
+
 CFG = DQNConfig(hidden=(8, 8), n_envs=4, buffer_size=64, learning_starts=64, batch_size=8, epsilon_start=0.0)
 
 

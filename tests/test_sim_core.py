@@ -49,11 +49,46 @@ def test_traffic_invariants_over_many_random_steps() -> None:
     assert occupied.sum(-1).max() <= P.n_lanes - 1
     # Cars are slower than the agent and respawn within L ahead: never more than L ahead.
     assert ahead[active].max() <= P.env_length + 1e-3
-    assert ahead[active].min() >= -P.respawn_behind - P.car_speed_max * P.dt
+    # A car whose front falls behind the agent's centre has left the road (passed_cars_leave).
+    assert ahead[active].min() >= -P.car_length / 2
     speeds = np.asarray(states.car_speed)[active]
     assert speeds.min() >= P.car_speed_min and speeds.max() <= P.car_speed_max
     # Random steering crashes; the crashes restart the road.
     assert np.asarray(outs.terminated).sum() > 0
+
+
+@pytest.mark.parametrize("leave", [True, False])
+def test_a_passed_car_leaves_the_road_once_its_front_is_behind_the_agents_centre(leave: bool) -> None:
+    # The agent in lane 0 drives straight past a car in lane 1 placed level with it; then steers into
+    # lane 1. With passed_cars_leave the car is gone before the agent's centre clears its rear, and the
+    # cut-in is safe; without, the same cut-in hits it.
+    params = SimParams(max_cars=1, start_lane=0, passed_cars_leave=leave, respawn_behind=30.0)
+    state = reset(jax.random.key(0), params)._replace(
+        car_x=jnp.asarray([0.0], jnp.float32),
+        car_lane=jnp.asarray([1], jnp.int32),
+        car_speed=jnp.asarray([10.0], jnp.float32),
+        car_active=jnp.asarray([True]),
+    )
+    one = jax.jit(lambda s, a: step(jax.random.key(1), s, jnp.int32(a), params))
+    gone_at = None
+    for t in range(40):
+        state, out = one(state, 0)
+        front = float(state.car_x[0]) + params.car_length / 2
+        if gone_at is None and not bool(state.car_active[0]):
+            gone_at = t
+            assert front < float(state.ego_x)  # gone only once its front is behind the centre
+        if gone_at is None:
+            assert front >= float(state.ego_x) - 1e-6 or not leave
+        if float(state.ego_x) - float(state.car_x[0]) > params.car_length / 2 + 0.5:
+            break
+    assert (gone_at is not None) == leave
+    hit = False
+    for _ in range(12):  # steer left into lane 1, over the car if it is still there
+        state, out = one(state, 1)
+        hit |= bool(out.terminated) and float(state.ego_y) < params.lane_width * 1.9
+        if bool(out.terminated):
+            break
+    assert hit != leave
 
 
 def test_autoreset_starts_a_fresh_road_and_reports_the_terminal_state() -> None:

@@ -240,6 +240,8 @@ class Twin:
         s.ego_heading = f32(s.ego_heading + self.turns[action])
         for i in range(p.max_cars):
             s.car_x[i] = f32(s.car_x[i] + s.car_speed[i] * self.dt)
+            if p.passed_cars_leave and f32(s.car_x[i] + self.half_l) < s.ego_x:  # `traffic.passed`
+                s.car_active[i] = False
         s.t += 1
         terminated = self.collided(s)
         behind = [x < s.ego_x - p.respawn_behind for x in s.car_x]

@@ -121,11 +121,14 @@ def evaluate_run(out: Path) -> dict[str, Any]:
     config, history = run.config, run.history
     key, initial = held_out_scenarios(config)
     gamma = config.dqn.gamma
+    absorbing = config.dqn.absorbing_collisions
 
     expert_batch = rollout_episodes(
         scripted_policy(config.demos.expert, config.sim), key, initial, config.sim
     )
-    mu_e_jax, _ = feature_expectations_from_batch(expert_batch, gamma=gamma, n_bins=config.sim.n_bins)
+    mu_e_jax, _ = feature_expectations_from_batch(
+        expert_batch, gamma=gamma, n_bins=config.sim.n_bins, absorbing=absorbing
+    )
     expert = driving_metrics(expert_batch, config)
 
     choice = final_choice(config, history)
@@ -135,7 +138,10 @@ def evaluate_run(out: Path) -> dict[str, Any]:
         records.append(driving_metrics(batch, config))
         mus.append(
             np.asarray(
-                feature_expectations_from_batch(batch, gamma=gamma, n_bins=config.sim.n_bins)[0], np.float64
+                feature_expectations_from_batch(
+                    batch, gamma=gamma, n_bins=config.sim.n_bins, absorbing=absorbing
+                )[0],
+                np.float64,
             )
         )
     lam = list(choice.values())

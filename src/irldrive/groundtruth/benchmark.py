@@ -404,7 +404,9 @@ class Benchmark:
             )
             jax.block_until_ready(net)
             return net, time.perf_counter() - t0, {}
-        mu_e, _ = feature_expectations_from_batch(batch, gamma=cfg.dqn.gamma, n_bins=params.n_bins)
+        mu_e, _ = feature_expectations_from_batch(
+            batch, gamma=cfg.dqn.gamma, n_bins=params.n_bins, absorbing=cfg.dqn.absorbing_collisions
+        )
         method: Any = key.method  # one of IRL_METHODS (parse_methods checked it)
         irl_config = replace(
             cfg,

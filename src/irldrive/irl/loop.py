@@ -133,7 +133,9 @@ def estimate_mu(
     key = jax.random.fold_in(jax.random.key(config.irl.seed), 1000 + iteration)
     k_init, k_run = jax.random.split(key)
     batch = rollout_greedy(q, k_run, random_scenarios(k_init, config.irl.mu_episodes, config.sim), config.sim)
-    mu, se = feature_expectations_from_batch(batch, gamma=config.dqn.gamma, n_bins=config.sim.n_bins)
+    mu, se = feature_expectations_from_batch(
+        batch, gamma=config.dqn.gamma, n_bins=config.sim.n_bins, absorbing=config.dqn.absorbing_collisions
+    )
     return np.asarray(mu, np.float64), np.asarray(se, np.float64), float(np.mean(np.asarray(batch.collision)))
 
 

@@ -25,7 +25,7 @@ from irldrive.rl.network import QNetwork, init_q_network
 from irldrive.rl.state import N_ACTIONS, TrainState, init_train_state
 from irldrive.sim.params import SimParams
 
-FORMAT = "irldrive-dqn-checkpoint-1"
+FORMAT = "irldrive-dqn-checkpoint-2"  # 2: the replay stores `done` (n-step targets)
 NETWORK_FORMAT = "irldrive-q-network-1"
 
 

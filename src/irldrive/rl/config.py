@@ -50,6 +50,14 @@ class DQNConfig:
     """Target update: target <- tau * online + (1 - tau) * target (1 = a hard copy)."""
     double_dqn: bool = False
     """Double DQN: the online network picks the next action, the target network values it."""
+    n_step: int = 1
+    """Steps of reward summed before the target bootstraps (1: plain DQN; n: sum_{k<n} gamma^k r_{t+k}
+    + gamma^n V(s_{t+n}), cut at the episode's end), so a collision's cost reaches n steps back per
+    update."""
+    absorbing_collisions: bool = False
+    """A collision state is absorbing: the episode stops, but its reward w·phi(s_T) counts for ever
+    after (TD target r / (1 - gamma); mu adds gamma^(T+1) phi(s_T)). False: nothing after a collision
+    (TD target r, mu stops at s_T). See irldrive.data.feature_expectations."""
     epsilon_start: float = 1.0
     """Exploration rate at the start of a session."""
     epsilon_end: float = 0.02
@@ -78,6 +86,7 @@ class DQNConfig:
             "target_update_interval",
             "chunk_steps",
             "checkpoint_every",
+            "n_step",
         ):
             value = getattr(self, name)
             if not (_is_int(value) and value >= 1):
@@ -93,6 +102,11 @@ class DQNConfig:
         if self.learning_starts > self.buffer_size:
             raise ValueError(
                 f"learning_starts ({self.learning_starts}) cannot exceed buffer_size ({self.buffer_size})"
+            )
+        if self.n_step > 1 and self.learning_starts <= (self.n_step - 1) * self.n_envs:
+            raise ValueError(
+                f"learning_starts ({self.learning_starts}) must exceed (n_step - 1) * n_envs = "
+                f"{(self.n_step - 1) * self.n_envs}: an n-step minibatch needs the n - 1 following vector steps"
             )
         if self.batch_size > self.buffer_size:
             raise ValueError(f"batch_size ({self.batch_size}) cannot exceed buffer_size ({self.buffer_size})")
@@ -110,8 +124,9 @@ class DQNConfig:
                 raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
         if not (_is_float(self.exploration_fraction) and 0.0 <= self.exploration_fraction <= 1.0):
             raise ValueError(f"exploration_fraction must lie in [0, 1], got {self.exploration_fraction!r}")
-        if not isinstance(self.double_dqn, bool):
-            raise ValueError(f"double_dqn must be true or false, got {self.double_dqn!r}")
+        for name in ("double_dqn", "absorbing_collisions"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
 
     @property
     def chunk_iterations(self) -> int:

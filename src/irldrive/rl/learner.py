@@ -33,19 +33,58 @@ def td_target(
     next_q_target: jax.Array,
     gamma: float,
     next_q_online: jax.Array | None = None,
+    absorbing: bool = False,
+    discount: jax.Array | None = None,
+    last_reward: jax.Array | None = None,
 ) -> jax.Array:
     """The bootstrapped target y = r + gamma * (1 - terminated) * V(s'), shape (B,).
 
     V(s') = max_a Q_target(s', a), or with `next_q_online` given (Double DQN)
     Q_target(s', argmax_a Q_online(s', a)). A truncated step is not terminated, so it bootstraps.
-    next_q_* are (B, n_actions).
+    With `absorbing`, a terminal s' repeats for ever with the reward of its last step: gamma * r / (1 -
+    gamma) is added instead of gamma * V(s'), so y = r / (1 - gamma) for one step. An n-step target
+    passes the discounted reward sum as `reward`, gamma^m as `discount` (m steps taken) and the last
+    step's reward as `last_reward`. next_q_* are (B, n_actions); the rest (B,).
     """
     if next_q_online is None:
         next_v = jnp.max(next_q_target, axis=-1)
     else:
         best = jnp.argmax(next_q_online, axis=-1)
         next_v = jnp.take_along_axis(next_q_target, best[:, None], axis=-1)[:, 0]
-    return reward + gamma * (1.0 - terminated.astype(jnp.float32)) * next_v
+    discount = jnp.float32(gamma) if discount is None else discount
+    last_reward = reward if last_reward is None else last_reward
+    # after a collision: nothing, or (absorbing) its reward for ever: r + gamma r + gamma^2 r + ...
+    after_collision = last_reward / (1.0 - gamma) if absorbing else jnp.zeros_like(reward)
+    return reward + discount * jnp.where(terminated, after_collision, next_v)
+
+
+class NStepReturn(NamedTuple):
+    """The n-step part of a target, each (B,)."""
+
+    reward: jax.Array
+    """sum_{k < m} gamma^k r_{t+k}: the discounted rewards up to the episode's end or n steps."""
+    discount: jax.Array
+    """gamma^m."""
+    last: jax.Array
+    """m - 1 (int32): the index of the state the target bootstraps from."""
+    last_reward: jax.Array
+    """r_{t+m-1}."""
+
+
+def n_step_return(rewards: jax.Array, done: jax.Array, gamma: float) -> NStepReturn:
+    """Sum (B, n) rewards until the first `done` (inclusive) or n steps: m = steps taken."""
+    n = rewards.shape[1]
+    ended_before = jnp.cumsum(done.astype(jnp.int32), axis=1) - done.astype(jnp.int32)
+    alive = (ended_before == 0).astype(jnp.float32)  # step k belongs to the same episode as t
+    powers = jnp.float32(gamma) ** jnp.arange(n, dtype=jnp.float32)
+    m = jnp.sum(alive, axis=1)
+    last = (m - 1).astype(jnp.int32)
+    return NStepReturn(
+        reward=jnp.sum(alive * powers[None, :] * rewards, axis=1),
+        discount=jnp.float32(gamma) ** m,
+        last=last,
+        last_reward=jnp.take_along_axis(rewards, last[:, None], axis=1)[:, 0],
+    )
 
 
 class LossInfo(NamedTuple):
@@ -60,17 +99,32 @@ class LossInfo(NamedTuple):
 def dqn_loss(
     online: QNetwork, target: QNetwork, batch: Batch, weights: jax.Array, config: DQNConfig
 ) -> tuple[jax.Array, LossInfo]:
-    """Mean Huber loss between Q_online(s, a) and the (constant) TD target of each transition."""
-    reward = linear_reward(weights, batch.next_bins, online.n_bins)
-    next_q_target = target.q_values_from_bins(batch.next_bins)
-    next_q_online = online.q_values_from_bins(batch.next_bins) if config.double_dqn else None
+    """Mean Huber loss between Q_online(s, a) and the (constant) TD target of each transition
+    (n-step when the batch holds n following states)."""
+    discount: jax.Array | None = None
+    last_reward: jax.Array | None = None
+    if batch.next_bins.ndim == 2:  # one step
+        next_bins, terminated = batch.next_bins, batch.terminated
+        reward = linear_reward(weights, next_bins, online.n_bins)
+    else:
+        assert batch.done is not None, "an n-step batch needs done flags"
+        ret = n_step_return(linear_reward(weights, batch.next_bins, online.n_bins), batch.done, config.gamma)
+        reward, discount, last_reward = ret.reward, ret.discount, ret.last_reward
+        pick = ret.last[:, None]
+        next_bins = jnp.take_along_axis(batch.next_bins, pick[:, :, None], axis=1)[:, 0]
+        terminated = jnp.take_along_axis(batch.terminated, pick, axis=1)[:, 0]
+    next_q_target = target.q_values_from_bins(next_bins)
+    next_q_online = online.q_values_from_bins(next_bins) if config.double_dqn else None
     y = jax.lax.stop_gradient(
         td_target(
             reward=reward,
-            terminated=batch.terminated,
+            terminated=terminated,
             next_q_target=next_q_target,
             next_q_online=next_q_online,
             gamma=config.gamma,
+            absorbing=config.absorbing_collisions,
+            discount=discount,
+            last_reward=last_reward,
         )
     )
     q = jnp.take_along_axis(online.q_values_from_bins(batch.bins), batch.actions[:, None], axis=-1)[:, 0]

@@ -3,9 +3,10 @@
 One *vector step* i of a session, all inside the compiled chunk:
 
 1. act epsilon-greedily on Q_online(bins of s) in every road (epsilon linear in i);
-2. step every road (`step_autoreset`), store (s, a, s', terminated) for each in the replay;
+2. step every road (`step_autoreset`), store (s, a, s', terminated, done) for each in the replay;
 3. every `train_frequency` vector steps, once the replay holds `learning_starts` transitions, make
-   `gradient_steps` updates on uniform minibatches with r = w·phi(s') (see `learner`), and update the
+   `gradient_steps` updates on uniform minibatches with r = w·phi(s') (n-step targets with `n_step` > 1;
+   see `learner`), and update the
    target network every `target_update_interval` updates.
 
 The reward weights `w` and the session's budget are *array arguments* of the compiled chunk: one
@@ -80,7 +81,12 @@ def vector_step(
         jax.random.split(k_env, n), state.env, actions
     )
     replay = replay_add(
-        state.replay, bins=state.obs_bins, actions=actions, next_bins=out.bins, terminated=out.terminated
+        state.replay,
+        bins=state.obs_bins,
+        actions=actions,
+        next_bins=out.bins,
+        terminated=out.terminated,
+        done=out.terminated | out.truncated,
     )
 
     ret = state.episode_return + linear_reward(weights, out.bins, params.n_bins)
@@ -89,7 +95,9 @@ def vector_step(
 
     def one_update(j, carry):
         online, target, opt_state, n_updates, loss_sum, q_sum = carry
-        batch = replay_sample(replay, jax.random.fold_in(k_update, j), config.batch_size)
+        batch = replay_sample(
+            replay, jax.random.fold_in(k_update, j), config.batch_size, n_step=config.n_step, stride=n
+        )
         online, opt_state, info = update_step(online, target, opt_state, batch, weights, config)
         n_updates = n_updates + 1
         target = jax.lax.cond(

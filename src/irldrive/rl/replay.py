@@ -1,7 +1,10 @@
 """Experience replay: a ring buffer of fixed-size arrays that lives in the jitted loop's carry.
 
-A transition is stored as the bins of s and s' (uint8, 13 bytes each, not 208 floats), the action and
-whether s' ended the episode in a collision. The reward is *not* stored: it is `w·phi(s')`, computed
+A transition is stored as the bins of s and s' (uint8, 13 bytes each, not 208 floats), the action,
+whether s' ended the episode in a collision, and whether it ended the episode at all (collision or time
+limit). The loop appends one vector step of n_envs roads at a time, so road e's next transition lies
+n_envs rows further on: that is how an n-step minibatch (`replay_sample(..., n_step=n, stride=n_envs)`)
+finds s_{t+1} .. s_{t+n} of the same road. The reward is *not* stored: it is `w·phi(s')`, computed
 when a minibatch is drawn, so one replay serves any reward weights (an IRL iteration that warm-starts
 from the previous learner can keep its replay; every old transition is relabelled with the new w).
 
@@ -29,6 +32,8 @@ class Replay(NamedTuple):
     """(N, n_sensors) uint8: bins of the state reached (the true one, before any reset)."""
     terminated: jax.Array
     """(N,) bool: the state reached is a collision (no bootstrap); a truncation is False."""
+    done: jax.Array
+    """(N,) bool: the state reached ended the episode (a collision or the time limit)."""
     position: jax.Array
     """() int32: where the next transition goes."""
     size: jax.Array
@@ -36,16 +41,19 @@ class Replay(NamedTuple):
 
 
 class Batch(NamedTuple):
-    """A minibatch of B transitions."""
+    """A minibatch of B transitions, each with the n states that follow it (n = 1: plain DQN)."""
 
     bins: jax.Array
-    """(B, n_sensors) int32."""
+    """(B, n_sensors) int32: s_t."""
     actions: jax.Array
-    """(B,) int32."""
+    """(B,) int32: a_t."""
     next_bins: jax.Array
-    """(B, n_sensors) int32."""
+    """(B, n_sensors) or (B, n, n_sensors) int32: s_{t+1} (.. s_{t+n}) of the same road."""
     terminated: jax.Array
-    """(B,) bool."""
+    """(B,) or (B, n) bool: s_{t+k} is a collision."""
+    done: jax.Array | None = None
+    """None, or (B, n) bool: s_{t+k} ended the episode; later entries belong to the next episode
+    and are ignored (needed only for n > 1)."""
 
 
 def replay_init(capacity: int, n_sensors: int) -> Replay:
@@ -55,15 +63,23 @@ def replay_init(capacity: int, n_sensors: int) -> Replay:
         actions=jnp.zeros((capacity,), jnp.uint8),
         next_bins=jnp.zeros((capacity, n_sensors), jnp.uint8),
         terminated=jnp.zeros((capacity,), jnp.bool_),
+        done=jnp.zeros((capacity,), jnp.bool_),
         position=jnp.int32(0),
         size=jnp.int32(0),
     )
 
 
 def replay_add(
-    replay: Replay, *, bins: jax.Array, actions: jax.Array, next_bins: jax.Array, terminated: jax.Array
+    replay: Replay,
+    *,
+    bins: jax.Array,
+    actions: jax.Array,
+    next_bins: jax.Array,
+    terminated: jax.Array,
+    done: jax.Array | None = None,
 ) -> Replay:
-    """Append M transitions (leading axis M <= capacity), overwriting the oldest once full."""
+    """Append M transitions (leading axis M <= capacity), overwriting the oldest once full. `done`
+    defaults to `terminated` (no time limit)."""
     capacity = replay.actions.shape[0]
     m = actions.shape[0]
     idx = (replay.position + jnp.arange(m, dtype=jnp.int32)) % capacity
@@ -72,17 +88,38 @@ def replay_add(
         actions=replay.actions.at[idx].set(actions.astype(jnp.uint8)),
         next_bins=replay.next_bins.at[idx].set(next_bins.astype(jnp.uint8)),
         terminated=replay.terminated.at[idx].set(terminated),
+        done=replay.done.at[idx].set(terminated if done is None else done),
         position=(replay.position + m) % capacity,
         size=jnp.minimum(replay.size + m, capacity),
     )
 
 
-def replay_sample(replay: Replay, key: jax.Array, batch_size: int) -> Batch:
-    """Draw `batch_size` valid transitions uniformly, with replacement (size must be >= 1)."""
-    idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(replay.size, 1))
+def replay_sample(
+    replay: Replay, key: jax.Array, batch_size: int, *, n_step: int = 1, stride: int = 1
+) -> Batch:
+    """Draw `batch_size` valid transitions uniformly, with replacement (size must be >= 1).
+
+    With n_step > 1 each drawn row t comes with rows t + k * stride for k < n_step (the same road's
+    next transitions when `stride` is the number of roads per vector step); t is drawn among the
+    stored rows whose n_step - 1 successors are stored too (size must exceed (n_step - 1) * stride).
+    """
+    if n_step == 1:
+        idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(replay.size, 1))
+        return Batch(
+            bins=replay.bins[idx].astype(jnp.int32),
+            actions=replay.actions[idx].astype(jnp.int32),
+            next_bins=replay.next_bins[idx].astype(jnp.int32),
+            terminated=replay.terminated[idx],
+        )
+    capacity = replay.actions.shape[0]
+    span = (n_step - 1) * stride
+    age = jax.random.randint(key, (batch_size,), 0, jnp.maximum(replay.size - span, 1))
+    first = (replay.position - replay.size + age) % capacity  # age 0 = the oldest stored row
+    rows = (first[:, None] + stride * jnp.arange(n_step)[None, :]) % capacity  # (B, n)
     return Batch(
-        bins=replay.bins[idx].astype(jnp.int32),
-        actions=replay.actions[idx].astype(jnp.int32),
-        next_bins=replay.next_bins[idx].astype(jnp.int32),
-        terminated=replay.terminated[idx],
+        bins=replay.bins[first].astype(jnp.int32),
+        actions=replay.actions[first].astype(jnp.int32),
+        next_bins=replay.next_bins[rows].astype(jnp.int32),
+        terminated=replay.terminated[rows],
+        done=replay.done[rows],
     )

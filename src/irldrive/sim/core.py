@@ -22,6 +22,7 @@ from irldrive.sim.traffic import (
     advance_cars,
     car_y,
     left_behind,
+    passed,
     place_cars_from_uniforms,
 )
 
@@ -154,6 +155,8 @@ def step_from_uniforms(
         car_x=advance_cars(state.car_x, state.car_speed, params),
         t=state.t + 1,
     )
+    if params.passed_cars_leave:  # before the collision test: a car out of every ray's view is gone
+        moved = moved._replace(car_active=moved.car_active & ~passed(moved.car_x, x, params))
     terminated = materialize(collided(moved, params))  # read by the autoreset of every leaf
     car_x, car_lane, car_speed, car_active = place_cars_from_uniforms(
         u.reshape(params.max_cars, DRAWS_PER_CAR),

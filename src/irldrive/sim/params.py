@@ -61,7 +61,13 @@ class SimParams:
     respawn_min_fraction: float = 0.7
     """A car left behind reappears between this fraction of env_length and env_length ahead."""
     respawn_behind: float = 10.0
-    """A car this far behind the agent's centre (m) counts as left behind and respawns ahead."""
+    """A car slot this far behind the agent's centre (m) counts as left behind and respawns ahead."""
+    passed_cars_leave: bool = True
+    """A car whose front falls behind the agent's centre leaves the road at once: no sensor, collision
+    test or drawing sees it again, and its slot respawns ahead as usual (respawn_behind), so traffic
+    stays as dense. Why: the 13 rays span -90..+90 degrees from the centre, so such a car is invisible
+    to every sensor, and a memoryless policy on the features cannot avoid cutting back into it; the
+    paper's cars only ever "appear in front of the agent". False keeps it on the road until respawn."""
     max_steps: int = 300
     """Episodes are cut (truncated) after this many steps."""
     start_lane: int = -1
@@ -83,6 +89,10 @@ class SimParams:
         for name, value in positive.items():
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"SimParams.{name} must be a positive finite number, got {value!r}")
+        if not isinstance(self.passed_cars_leave, bool):
+            raise ValueError(
+                f"SimParams.passed_cars_leave must be true or false, got {self.passed_cars_leave!r}"
+            )
         for name in ("n_lanes", "n_bins", "n_sensors", "max_steps"):
             value = getattr(self, name)
             if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):

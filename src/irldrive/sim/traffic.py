@@ -111,6 +111,11 @@ def advance_cars(car_x: jax.Array, car_speed: jax.Array, params: SimParams) -> j
     return car_x + car_speed * params.dt
 
 
+def passed(car_x: jax.Array, ego_x: jax.Array, params: SimParams) -> jax.Array:
+    """(max_cars,) bool: cars whose front is behind the agent's centre (out of every sensor's view)."""
+    return car_x + jnp.float32(0.5 * params.car_length) < ego_x
+
+
 def left_behind(car_x: jax.Array, ego_x: jax.Array, params: SimParams) -> jax.Array:
     """(max_cars,) bool: cars (or empty slots) that the agent has left respawn_behind metres behind."""
     return car_x < ego_x - params.respawn_behind
