@@ -11,6 +11,12 @@ transitions; it then makes `dqn.gradient_steps` = 4 updates on minibatches of 64
 scenarios, with four in 31.5% (one seed each, `irldrive reproduce --set dqn.gradient_steps=1|4`);
 four still fit the 3-minute budget. Reading an iteration as one episode (3000 episodes of up to 300
 steps) would be about 20 times the work.
+
+The updates use 5-step targets (`dqn.n_step` = 5; plain DQN is 1): with the same budget the final
+agent collided in 7% and 11% of the held-out scenarios (two seeds) against 23.5% and 19% with 1-step
+targets, a collision's cost reaching five steps further back per update. The largest Table 1 gap
+was not better (0.40 and 0.48 against 0.29 and 0.47): it depends mostly on the lane that the last
+policy settles in.
 """
 
 from __future__ import annotations
@@ -115,7 +121,7 @@ class ExperimentConfig:
     """A label for reports."""
     sim: SimParams = field(default_factory=SimParams)
     demos: DemosConfig = field(default_factory=DemosConfig)
-    dqn: DQNConfig = field(default_factory=lambda: DQNConfig(gradient_steps=4))
+    dqn: DQNConfig = field(default_factory=lambda: DQNConfig(gradient_steps=4, n_step=5))
     """The RL step; 4 updates per DQN iteration (see the module docstring)."""
     irl: IRLConfig = field(default_factory=IRLConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)

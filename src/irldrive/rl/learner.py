@@ -5,6 +5,11 @@ along an episode s_0, s_1, ..., s_T this gives `sum_{t>=1} gamma^(t-1) w·phi(s_
 `w·mu = w·sum_{t>=0} gamma^t phi(s_t)` minus the term of s_0 (which no action can change), over gamma.
 So the Q-learner maximises exactly the value the IRL's feature expectations measure, and the features
 of a collision state (the last one counted in mu) are rewarded before the episode stops.
+
+Two options of `DQNConfig` change the target and keep that agreement: `n_step` sums n rewards of the
+same road before bootstrapping (cut at the episode's end), which changes only how fast values
+propagate; `absorbing_collisions` makes a collision state absorbing, its reward counting for ever,
+as `irldrive.data.feature_expectations` then counts its tail in mu.
 """
 
 from __future__ import annotations
