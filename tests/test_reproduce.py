@@ -19,6 +19,19 @@ def test_paper_config_spells_out_the_defaults() -> None:
     assert load_experiment(ROOT / "configs" / "paper.toml") == ExperimentConfig()
 
 
+def test_overriding_one_field_keeps_the_experiments_other_defaults(tmp_path: Path) -> None:
+    # The experiment's [dqn] differs from DQNConfig's defaults (4 updates, 5-step targets): setting
+    # one field, from --set or from a partial [dqn] table, must not reset the others to DQNConfig's.
+    default = ExperimentConfig().dqn
+    from_set = load_experiment(None, ["dqn.learning_rate=0.001"]).dqn
+    partial = tmp_path / "partial.toml"
+    partial.write_text("[dqn]\nlearning_rate = 0.001\n")
+    from_file = load_experiment(partial).dqn
+    for config in (from_set, from_file):
+        assert config.learning_rate == 0.001
+        assert (config.gradient_steps, config.n_step) == (default.gradient_steps, default.n_step) == (4, 5)
+
+
 def test_reproduce_quick_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "quick"
     assert main(["reproduce", "--quick", "--out", str(out), "--no-progress"]) == 0

@@ -85,11 +85,36 @@ def from_dict(cls: type[T], data: dict[str, Any], *, where: str) -> T:
     unknown = sorted(set(data) - set(names))
     if unknown:
         raise UserError(f"{where}: unknown key {unknown[0]!r} (known keys: {', '.join(names)})")
-    kwargs = {k: _coerce(v, hints[k], f"{where}.{k}") for k, v in data.items()}
+    by_name = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for k, v in data.items():
+        default = _default_of(by_name[k])
+        if isinstance(v, dict) and dataclasses.is_dataclass(default):
+            # A partial section starts from the field's own default (ExperimentConfig's dqn has
+            # gradient_steps = 4, not DQNConfig's 1), not from the section class's defaults.
+            v = _merge(to_dict(default), v)
+        kwargs[k] = _coerce(v, hints[k], f"{where}.{k}")
     try:
         return cls(**kwargs)
     except ValueError as e:
         raise UserError(f"{where}: {e}") from None
+
+
+def _default_of(f: dataclasses.Field[Any]) -> Any:
+    """The default value of a dataclass field (calling its factory), or None."""
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return None
+
+
+def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
+    """`base` with `update`'s entries on top, tables merged recursively."""
+    out = dict(base)
+    for k, v in update.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
 
 
 def to_dict(obj: Any) -> dict[str, Any]:
