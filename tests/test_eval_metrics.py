@@ -70,7 +70,7 @@ def test_table1_layout_and_paper_values() -> None:
 
 
 def test_collision_kinds_from_terminal_states() -> None:
-    from irldrive.eval.metrics import collision_kinds
+    from irldrive.sim.collision_kinds import collision_kinds
 
     # Four collided episodes of one step each: wall, car ahead, car beside, car behind the centre.
     ego = np.zeros((4, 2, 3))

@@ -51,6 +51,7 @@ def test_train_writes_the_run_and_resume_of_a_finished_run_changes_nothing(tmp_p
     }
     evaluation = json.loads((out / "evaluation.json").read_text())
     assert evaluation["episodes"] == 20 and 0.0 <= evaluation["collision_rate"] <= 1.0
+    assert sum(evaluation["collision_kinds"].values()) == evaluation["collisions"]
 
     with np.load(out / "q_network.npz") as f:
         before = f["leaf_0000"].copy()

@@ -151,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
         "collisions": evaluation.collisions,
         "collision_rate": evaluation.collision_rate,
         "mean_length": evaluation.mean_length,
+        "collision_kinds": evaluation.kinds._asdict(),
         "seed": args.eval_seed,
         "train_seconds": result.seconds,
     }

@@ -17,13 +17,14 @@ import jax
 import numpy as np
 
 from irldrive.data.feature_expectations import feature_expectations_from_batch
-from irldrive.eval.metrics import collision_kinds, collision_rate, lane_keeping, lateral_jerk
+from irldrive.eval.metrics import collision_rate, lane_keeping, lateral_jerk
 from irldrive.eval.table1 import gap_table, paper_table1, table1_cells, table1_csv, table1_markdown
 from irldrive.experiment import ExperimentConfig, load_experiment
 from irldrive.experts.scripted import scripted_policy
 from irldrive.io import atomic_write_text
 from irldrive.irl.loop import STATE_FILE, IRLHistory, final_choice, load_iteration_network
 from irldrive.rl.policy import rollout_greedy
+from irldrive.sim.collision_kinds import collision_kinds
 from irldrive.sim.rollout import EpisodeBatch, rollout_episodes
 from irldrive.sim.scenarios import random_scenarios
 from irldrive.sim.state import SimState

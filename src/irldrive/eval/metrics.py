@@ -1,5 +1,5 @@
 """Driving metrics of batched episodes, the classical motion-planning yardsticks of the paper's
-section 3c: collisions, lane keeping and jerk. Inputs are NumPy views of an `EpisodeBatch`.
+section 3c: collisions, lane keeping and jerk (what each collision was with: `irldrive.sim.collision_kinds`). Inputs are NumPy views of an `EpisodeBatch`.
 
 Definitions (the paper names these metrics without defining them; these are ours):
 - collision rate: the share of episodes that end in a collision, with a 95% Wilson interval;
@@ -122,51 +122,3 @@ def lateral_jerk(heading: np.ndarray, valid: np.ndarray, *, speed: float, dt: fl
     if j.size == 0:
         return Jerk(math.nan, math.nan)
     return Jerk(rms=float(np.sqrt(np.mean(j * j))), maximum=float(np.max(np.abs(j))))
-
-
-class CollisionKinds(NamedTuple):
-    """What each collision was with, from the terminal state of each collided episode."""
-
-    wall: int
-    """The agent's outline touched a wall."""
-    car_ahead: int
-    """A car whose centre was ahead of the agent's front half (x gap > car_length / 2)."""
-    car_beside: int
-    """A car beside the agent, its front at or ahead of the agent's centre, so a side ray could see it."""
-    car_unseen: int
-    """A car whose front was behind the agent's centre: outside every sensor ray (they span -90 to
-    +90 degrees from the centre), typically a car just passed that the agent cut back in front of."""
-
-
-def collision_kinds(
-    ego: np.ndarray,
-    cars: np.ndarray,
-    car_active: np.ndarray,
-    collision: np.ndarray,
-    length: np.ndarray,
-    *,
-    road_width: float,
-    car_length: float,
-    car_width: float,
-) -> CollisionKinds:
-    """Classify the collisions of a batch: ego (E, T+1, 3), cars (E, T+1, n, 5), car_active
-    (E, T+1, n), collision (E,), length (E,)."""
-    counts = {"wall": 0, "car_ahead": 0, "car_beside": 0, "car_unseen": 0}
-    for e in np.nonzero(np.asarray(collision))[0]:
-        t = int(length[e])
-        x, y, heading = (float(v) for v in ego[e, t])
-        extent = 0.5 * car_length * abs(math.sin(heading)) + 0.5 * car_width * abs(math.cos(heading))
-        active = np.asarray(car_active[e, t], bool)
-        others = np.asarray(cars[e, t])[active]
-        if y - extent <= 1e-3 or y + extent >= road_width - 1e-3 or len(others) == 0:
-            counts["wall"] += 1
-            continue
-        c = min(others, key=lambda c: abs(c[0] - x) + abs(c[1] - y))
-        dx = float(c[0] - x)
-        if dx > car_length / 2:
-            counts["car_ahead"] += 1
-        elif dx + car_length / 2 >= 0.0:
-            counts["car_beside"] += 1
-        else:
-            counts["car_unseen"] += 1
-    return CollisionKinds(**counts)

@@ -18,6 +18,7 @@ import numpy as np
 
 from irldrive.errors import UserError
 from irldrive.rl.network import QNetwork
+from irldrive.sim.collision_kinds import CollisionKinds, collision_kinds
 from irldrive.sim.core import Observation
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch, Policy, rollout_episodes
@@ -54,15 +55,20 @@ class Evaluation(NamedTuple):
     """Episodes that ended in a collision."""
     mean_length: float
     """Mean episode length (steps; max_steps for an episode without a collision)."""
+    kinds: CollisionKinds
+    """What the collisions were with (they sum to `collisions`)."""
 
     @property
     def collision_rate(self) -> float:
         return self.collisions / self.episodes
 
     def summary(self) -> str:
+        k = self.kinds
         return (
             f"{self.episodes - self.collisions}/{self.episodes} episodes without a collision "
-            f"({100 * (1 - self.collision_rate):.1f}%), mean length {self.mean_length:.1f} steps"
+            f"({100 * (1 - self.collision_rate):.1f}%), mean length {self.mean_length:.1f} steps; "
+            f"collisions with a wall {k.wall}, a car ahead {k.car_ahead}, beside {k.car_beside}, "
+            f"unseen behind {k.car_unseen}"
         )
 
 
@@ -74,14 +80,30 @@ def evaluate_greedy(
         raise UserError(f"evaluation episodes must be >= 1, got {episodes}")
     key = jax.random.key(seed)
     collisions, lengths = 0, []
+    kinds = np.zeros(len(CollisionKinds._fields), np.int64)
     for start in range(0, episodes, batch):
         n = min(batch, episodes - start)
         k_init, k_run = jax.random.split(jax.random.fold_in(key, start))
         out = rollout_greedy(q, k_run, random_scenarios(k_init, n, params), params)
         collisions += int(np.sum(np.asarray(out.collision)))
         lengths.append(np.asarray(out.length))
+        kinds += np.asarray(
+            collision_kinds(
+                np.asarray(out.ego),
+                np.asarray(out.cars),
+                np.asarray(out.car_active),
+                np.asarray(out.collision),
+                np.asarray(out.length),
+                road_width=params.road_width,
+                car_length=params.car_length,
+                car_width=params.car_width,
+            )
+        )
     return Evaluation(
-        episodes=episodes, collisions=collisions, mean_length=float(np.concatenate(lengths).mean())
+        episodes=episodes,
+        collisions=collisions,
+        mean_length=float(np.concatenate(lengths).mean()),
+        kinds=CollisionKinds(*(int(k) for k in kinds)),
     )
 
 
