@@ -82,3 +82,19 @@ def test_collision_kinds_from_terminal_states() -> None:
         road_width=12.0, car_length=4.5, car_width=1.8,
     )  # fmt: skip
     assert kinds == (1, 1, 1, 1)
+
+
+def test_collision_kinds_name_the_car_overlapped_not_the_nearest() -> None:
+    from irldrive.sim.collision_kinds import collision_kinds
+
+    # Boxed in: 1 m left of lane 0's centre, the agent runs into the car ahead in lane 0 (4.45 m
+    # ahead, overlapping by 1.8 - 1.0 m sideways) while a car in lane 1 is level with it but clear.
+    ego = np.zeros((1, 2, 3))
+    ego[0, 1] = [0.0, 3.0, 0.0]
+    cars = np.zeros((1, 2, 2, 5))
+    cars[0, 1, :, :2] = [[1.24, 6.0], [4.45, 2.0]]
+    kinds = collision_kinds(
+        ego, cars, np.ones((1, 2, 2), bool), np.ones(1, bool), np.ones(1, int),
+        road_width=12.0, car_length=4.5, car_width=1.8,
+    )  # fmt: skip
+    assert kinds == (0, 1, 0, 0)

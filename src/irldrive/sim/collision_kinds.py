@@ -27,6 +27,25 @@ class CollisionKinds(NamedTuple):
     +90 degrees from the centre), typically a car just passed that the agent cut back in front of."""
 
 
+def _separation(cars: np.ndarray, x: float, y: float, heading: float, hl: float, hw: float) -> np.ndarray:
+    """(n,) the largest gap along the four separating axes between the agent's box and each (axis-
+    aligned, same-sized) car's: <= 0 where they overlap; the car hit is the one with the smallest."""
+    c, s = math.cos(heading), math.sin(heading)
+    r_x, r_y = hl * abs(c) + hw * abs(s), hl * abs(s) + hw * abs(c)  # the agent's half extents in x, y
+    dx, dy = cars[:, 0] - x, cars[:, 1] - y
+    return np.max(
+        np.stack(
+            [
+                np.abs(dx) - (r_x + hl),
+                np.abs(dy) - (r_y + hw),
+                np.abs(dx * c + dy * s) - (hl + r_x),  # the car's extents along the agent's axes
+                np.abs(-dx * s + dy * c) - (hw + r_y),
+            ]
+        ),
+        axis=0,
+    )
+
+
 def collision_kinds(
     ego: np.ndarray,
     cars: np.ndarray,
@@ -39,7 +58,8 @@ def collision_kinds(
     car_width: float,
 ) -> CollisionKinds:
     """Classify the collisions of a batch: ego (E, T+1, 3), cars (E, T+1, n, 5), car_active
-    (E, T+1, n), collision (E,), length (E,)."""
+    (E, T+1, n), collision (E,), length (E,). The car hit is the one the agent's outline overlaps
+    (the separating-axis test of `irldrive.sim.geometry`), not merely the nearest."""
     counts = {"wall": 0, "car_ahead": 0, "car_beside": 0, "car_unseen": 0}
     for e in np.nonzero(np.asarray(collision))[0]:
         t = int(length[e])
@@ -50,7 +70,7 @@ def collision_kinds(
         if y - extent <= 1e-3 or y + extent >= road_width - 1e-3 or len(others) == 0:
             counts["wall"] += 1
             continue
-        c = min(others, key=lambda c: abs(c[0] - x) + abs(c[1] - y))
+        c = others[int(np.argmin(_separation(others, x, y, heading, 0.5 * car_length, 0.5 * car_width)))]
         dx = float(c[0] - x)
         if dx > car_length / 2:
             counts["car_ahead"] += 1
