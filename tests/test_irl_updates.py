@@ -12,6 +12,7 @@ from irldrive.irl.updates import (
     closest_policy,
     max_margin_update,
     nearest_mixture,
+    nonnegative_reward,
     projection_step,
     projection_update,
     unit_reward,
@@ -83,3 +84,18 @@ def test_mixture_weights_and_closest_policy() -> None:
     lam = nearest_mixture(mu_expert=np.array([0.25, 0.0]), mus=[np.zeros(2), np.array([1.0, 0.0])])
     np.testing.assert_allclose(lam, [0.75, 0.25], atol=1e-6)
     assert closest_policy(mu_expert=np.array([0.9, 0.0]), mus=[np.zeros(2), np.array([1.0, 0.0])]) == 1
+
+
+@given(
+    w=arrays(np.float64, (13 * 16,), elements=st.floats(-1, 1)),
+    bins=arrays(np.int64, (5, 13), elements=st.integers(0, 15)),
+)
+def test_the_nonnegative_shift_lowers_every_states_reward_by_one_constant(
+    w: np.ndarray, bins: np.ndarray
+) -> None:
+    shifted = nonnegative_reward(w, 13).astype(np.float64)
+    blocks = shifted.reshape(13, 16)
+    assert blocks.min() >= 0 and np.allclose(blocks.min(axis=1), 0.0)
+    index = np.arange(13) * 16 + bins  # (5, 13): the active feature of each sensor in 5 states
+    gap = w[index].sum(axis=1) - shifted[index].sum(axis=1)
+    np.testing.assert_allclose(gap, w.reshape(13, 16).min(axis=1).sum(), atol=1e-5)

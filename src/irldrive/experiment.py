@@ -76,6 +76,12 @@ class IRLConfig:
     the linearity of expectations over the component policies)."""
     seed: int = 1
     """Seed of pi(0), the RL steps and the rollouts for mu(i) (the demos use their own)."""
+    reward_shift: Literal["none", "nonnegative"] = "none"
+    """What the RL step trains on: w itself (the paper), or w with each sensor's weights shifted so
+    that their minimum is 0 (`irldrive.irl.updates.nonnegative_reward`). Every state has one active
+    bin per sensor, so the shift lowers every step's reward by the same constant: no policy changes in
+    an endless episode, but as a collision ends the episode, surviving is then never worse than
+    crashing (the expert never crashes). The IRL updates and weights.npy keep the unshifted w."""
 
     def __post_init__(self) -> None:
         for name in ("iterations", "rl_iterations", "mu_episodes"):

@@ -45,6 +45,7 @@ from irldrive.irl.updates import (
     closest_policy,
     max_margin_update,
     nearest_mixture,
+    nonnegative_reward,
     projection_update,
     unit_reward,
 )
@@ -213,6 +214,8 @@ def run_irl(
         folder = iteration_dir(out, i)
         w = unit_reward(history.ws[-1])
         atomic_save_npy(folder / "weights.npy", w)
+        if config.irl.reward_shift == "nonnegative":
+            w = nonnegative_reward(w, params.n_sensors)
         rl_dir = folder / "rl"
         ckpt = rl_dir / CHECKPOINT_DIR / CHECKPOINT_FILE
         log(f"iteration {i}: training the DQN on r = w({i})·phi for {config.irl.rl_iterations} iterations")

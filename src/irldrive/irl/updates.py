@@ -103,6 +103,13 @@ def closest_policy(*, mu_expert: np.ndarray, mus: list[np.ndarray]) -> int:
     return int(np.argmin(dists))
 
 
+def nonnegative_reward(w: np.ndarray, n_sensors: int) -> np.ndarray:
+    """(n_features,) float32: w with each sensor's n_bins weights shifted to a minimum of 0. For any phi
+    with one active bin per sensor, w'·phi = w·phi - sum_k min_b w[k, b]: a constant shift."""
+    blocks = np.asarray(w, np.float64).reshape(n_sensors, -1)
+    return (blocks - blocks.min(axis=1, keepdims=True)).reshape(-1).astype(np.float32)
+
+
 def unit_reward(w: np.ndarray) -> np.ndarray:
     """The RL step's reward weights: w scaled to ||w||_2 = 1 (the paper's constraint ||w|| <= 1); the
     optimal policy depends only on the direction of w. A zero w stays zero."""
