@@ -65,7 +65,7 @@ def _matmul_runner(n: int = 1024, repeats: int = 20) -> tuple[Callable[[], None]
 
 def _update_runner(batch: int, params: SimParams, n: int = 2000) -> Callable[[], None]:
     """A compiled scan of `n` DQN updates at `batch`, each sampling from a full replay."""
-    config = DQNConfig(hidden=HIDDEN, batch_size=batch, buffer_size=10_000)
+    config = DQNConfig(hidden=HIDDEN, batch_size=batch, buffer_size=10_000, n_step=1)
     k = jax.random.key(0)
     online = init_q_network(k, n_features=params.n_features, n_actions=3, hidden=HIDDEN, n_bins=params.n_bins)
     target = jax.tree.map(jnp.copy, online)
@@ -126,6 +126,7 @@ def irldrive_speed(
         train_frequency=1,
         gradient_steps=round(gradient_steps),
         learning_starts=1_000,
+        n_step=1,  # SB3's DQN has 1-step targets: compare the same algorithm
         total_steps=steps,
         chunk_steps=min(steps, 20_000),
     )

@@ -159,6 +159,7 @@ def test_announced_updates_count_the_loops_learning_condition(
         learning_starts=learning_starts,
         train_frequency=train_frequency,
         gradient_steps=gradient_steps,
+        n_step=1,  # learning_starts 0 leaves no room for a longer window
     )
     # the loop learns at vector step i when the replay (filled by steps 0..i) holds learning_starts
     # transitions and i is a multiple of train_frequency

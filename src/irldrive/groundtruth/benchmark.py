@@ -119,7 +119,7 @@ _QUICK_DQN: dict[str, Any] = {
     "hidden": [32, 32],
     "n_envs": 8,
     "learning_starts": 0,
-    "n_step": 1,  # the expert's default, so the two still share one compilation
+    "n_step": 1,  # the expert's, so the two still share one compilation
     "buffer_size": 4096,
     "batch_size": 32,
     "chunk_steps": 400,

@@ -74,7 +74,7 @@ class ExpertSelection:
                 raise ValueError(f"ExpertSelection.{name} must be an integer >= 1, got {value!r}")
 
 
-EXPERT_DQN = DQNConfig(total_steps=2_000_000)
+EXPERT_DQN = DQNConfig(total_steps=2_000_000, n_step=1)
 """Each session: 2M env steps (62.5k updates); with the default three seeds, 6M steps in all."""
 
 EXPERT_SELECTION = ExpertSelection()
