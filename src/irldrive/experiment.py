@@ -12,11 +12,10 @@ scenarios, with four in 31.5% (one seed each, `irldrive reproduce --set dqn.grad
 four still fit the 3-minute budget. Reading an iteration as one episode (3000 episodes of up to 300
 steps) would be about 20 times the work.
 
-The updates use 5-step targets (`dqn.n_step` = 5; plain DQN is 1): with the same budget the final
-agent collided in 7% and 11% of the held-out scenarios (two seeds) against 23.5% and 19% with 1-step
-targets, a collision's cost reaching five steps further back per update. The largest Table 1 gap
-was not better (0.40 and 0.48 against 0.29 and 0.47): it depends mostly on the lane that the last
-policy settles in.
+The updates use 5-step targets (`dqn.n_step` = 5; plain DQN is 1). Over seeds 0-2 the final agent
+collided in 21.5%, 10.5% and 9.0% of the held-out scenarios (largest Table 1 gaps 0.225, 0.543,
+0.229); with 1-step targets at seed 0 in 23.5% (gap 0.292). On the hand-made reward the 5-step
+targets were clearly better (see `DQNConfig.n_step`).
 """
 
 from __future__ import annotations
