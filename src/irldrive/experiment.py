@@ -8,7 +8,8 @@ environment is a batch of `dqn.n_envs` = 16 roads stepped together, so one itera
 transitions; it then makes `dqn.gradient_steps` = 4 updates on minibatches of 64. `irl.rl_iterations`
 = 3000 thus gives 48,000 transitions and 12,000 updates per IRL iteration, each transition replayed
 16 times on average. With one update per iteration the final agent collided in 71% of the held-out
-scenarios, with four in 31.5% (one seed each, `irldrive reproduce --set dqn.gradient_steps=1|4`);
+scenarios, with four in 31.5% (one seed each, `irldrive reproduce --set dqn.gradient_steps=1|4`, measured
+before passed cars left the road and before the 5-step targets);
 four still fit the 3-minute budget. Reading an iteration as one episode (3000 episodes of up to 300
 steps) would be about 20 times the work.
 
