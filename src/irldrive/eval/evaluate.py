@@ -24,7 +24,7 @@ from irldrive.experts.scripted import scripted_policy
 from irldrive.io import atomic_write_text
 from irldrive.irl.loop import STATE_FILE, IRLHistory, final_choice, load_iteration_network
 from irldrive.rl.policy import rollout_greedy
-from irldrive.sim.collision_kinds import collision_kinds
+from irldrive.sim.collision_kinds import batch_collision_kinds
 from irldrive.sim.rollout import EpisodeBatch, rollout_episodes
 from irldrive.sim.scenarios import random_scenarios
 from irldrive.sim.state import SimState
@@ -75,16 +75,7 @@ def driving_metrics(batch: EpisodeBatch, config: ExperimentConfig) -> dict[str, 
         lane_change_window=config.eval.lane_change_window,
     )
     jerk = lateral_jerk(b.ego[..., 2], b.valid, speed=config.sim.speed, dt=config.sim.dt)
-    kinds = collision_kinds(
-        b.ego,
-        b.cars,
-        b.car_active,
-        b.collision,
-        b.length,
-        road_width=config.sim.road_width,
-        car_length=config.sim.car_length,
-        car_width=config.sim.car_width,
-    )
+    kinds = batch_collision_kinds(b, config.sim)
     time_in_lane = np.bincount(b.lane[b.valid], minlength=config.sim.n_lanes) / max(1, int(b.valid.sum()))
     return {
         "collision_rate": crash.value,

@@ -1,5 +1,6 @@
 """Driving metrics of batched episodes, the classical motion-planning yardsticks of the paper's
-section 3c: collisions, lane keeping and jerk (what each collision was with: `irldrive.sim.collision_kinds`). Inputs are NumPy views of an `EpisodeBatch`.
+section 3c: collisions, lane keeping and jerk (what each collision was with:
+`irldrive.sim.collision_kinds`). Inputs are NumPy views of an `EpisodeBatch`.
 
 Definitions (the paper names these metrics without defining them; these are ours):
 - collision rate: the share of episodes that end in a collision, with a 95% Wilson interval;

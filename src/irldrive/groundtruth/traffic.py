@@ -20,9 +20,6 @@ longer beside it with fewer lanes open."""
 HARDER_RESPAWN_MIN_FRACTION = 0.5
 """A passed car reappears between half the environment length and its whole (30-60 m at the
 defaults; the defaults: 0.7, i.e. 42-60 m)."""
-HARDER_RESPAWN_AT_ONCE = True
-"""A passed car's slot respawns ahead as soon as the car leaves the road (its front behind the agent's
-centre; the defaults: once it is 10 m behind), so there are always two cars ahead."""
 HARDER_INITIAL_MIN_AHEAD_FRACTION = 0.25
 """At reset, cars start from a quarter of the environment length ahead (15 m; the defaults: 20 m)."""
 
@@ -31,8 +28,10 @@ def harder_traffic(params: SimParams) -> SimParams:
     """`params` with the traffic of this module: every slot filled, cars at 11/15-14/15 of the agent's
     speed, respawning 0.5-1.0 env_length ahead as soon as passed, starting from 0.25 env_length ahead."""
     low, high = (f * params.speed for f in HARDER_SPEED_FRACTIONS)
+    # A passed car's slot respawns as soon as the car leaves the road (its front behind the agent's
+    # centre; the defaults wait until it is 10 m behind), so every slot always holds a car.
     respawn_behind = params.respawn_behind
-    if HARDER_RESPAWN_AT_ONCE and params.passed_cars_leave:
+    if params.passed_cars_leave:
         respawn_behind = min(respawn_behind, 0.5 * params.car_length)
     return dataclasses.replace(
         params,

@@ -18,7 +18,7 @@ import numpy as np
 
 from irldrive.errors import UserError
 from irldrive.rl.network import QNetwork
-from irldrive.sim.collision_kinds import CollisionKinds, collision_kinds
+from irldrive.sim.collision_kinds import CollisionKinds, batch_collision_kinds
 from irldrive.sim.core import Observation
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch, Policy, rollout_episodes
@@ -87,18 +87,7 @@ def evaluate_greedy(
         out = rollout_greedy(q, k_run, random_scenarios(k_init, n, params), params)
         collisions += int(np.sum(np.asarray(out.collision)))
         lengths.append(np.asarray(out.length))
-        kinds += np.asarray(
-            collision_kinds(
-                np.asarray(out.ego),
-                np.asarray(out.cars),
-                np.asarray(out.car_active),
-                np.asarray(out.collision),
-                np.asarray(out.length),
-                road_width=params.road_width,
-                car_length=params.car_length,
-                car_width=params.car_width,
-            )
-        )
+        kinds += np.asarray(batch_collision_kinds(out, params))
     return Evaluation(
         episodes=episodes,
         collisions=collisions,

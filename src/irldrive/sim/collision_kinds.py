@@ -7,10 +7,13 @@ evaluation (`irldrive.rl.policy`) and the IRL evaluation (`irldrive.eval`) can r
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
+
+from irldrive.sim.geometry import obb_aabb_gap, oriented_half_extent_y
+from irldrive.sim.params import SimParams
+from irldrive.sim.rollout import EpisodeBatch
 
 
 class CollisionKinds(NamedTuple):
@@ -27,25 +30,6 @@ class CollisionKinds(NamedTuple):
     +90 degrees from the centre), typically a car just passed that the agent cut back in front of."""
 
 
-def _separation(cars: np.ndarray, x: float, y: float, heading: float, hl: float, hw: float) -> np.ndarray:
-    """(n,) the largest gap along the four separating axes between the agent's box and each (axis-
-    aligned, same-sized) car's: <= 0 where they overlap; the car hit is the one with the smallest."""
-    c, s = math.cos(heading), math.sin(heading)
-    r_x, r_y = hl * abs(c) + hw * abs(s), hl * abs(s) + hw * abs(c)  # the agent's half extents in x, y
-    dx, dy = cars[:, 0] - x, cars[:, 1] - y
-    return np.max(
-        np.stack(
-            [
-                np.abs(dx) - (r_x + hl),
-                np.abs(dy) - (r_y + hw),
-                np.abs(dx * c + dy * s) - (hl + r_x),  # the car's extents along the agent's axes
-                np.abs(-dx * s + dy * c) - (hw + r_y),
-            ]
-        ),
-        axis=0,
-    )
-
-
 def collision_kinds(
     ego: np.ndarray,
     cars: np.ndarray,
@@ -58,24 +42,42 @@ def collision_kinds(
     car_width: float,
 ) -> CollisionKinds:
     """Classify the collisions of a batch: ego (E, T+1, 3), cars (E, T+1, n, 5), car_active
-    (E, T+1, n), collision (E,), length (E,). The car hit is the one the agent's outline overlaps
-    (the separating-axis test of `irldrive.sim.geometry`), not merely the nearest."""
-    counts = {"wall": 0, "car_ahead": 0, "car_beside": 0, "car_unseen": 0}
-    for e in np.nonzero(np.asarray(collision))[0]:
-        t = int(length[e])
-        x, y, heading = (float(v) for v in ego[e, t])
-        extent = 0.5 * car_length * abs(math.sin(heading)) + 0.5 * car_width * abs(math.cos(heading))
-        active = np.asarray(car_active[e, t], bool)
-        others = np.asarray(cars[e, t])[active]
-        if y - extent <= 1e-3 or y + extent >= road_width - 1e-3 or len(others) == 0:
-            counts["wall"] += 1
-            continue
-        c = others[int(np.argmin(_separation(others, x, y, heading, 0.5 * car_length, 0.5 * car_width)))]
-        dx = float(c[0] - x)
-        if dx > car_length / 2:
-            counts["car_ahead"] += 1
-        elif dx + car_length / 2 >= 0.0:
-            counts["car_beside"] += 1
-        else:
-            counts["car_unseen"] += 1
-    return CollisionKinds(**counts)
+    (E, T+1, n), collision (E,), length (E,). The car hit is the one whose separating-axis gap to the
+    agent's outline is smallest (`irldrive.sim.geometry.obb_aabb_gap`), not merely the nearest."""
+    hit = np.nonzero(np.asarray(collision))[0]
+    t = np.asarray(length)[hit]
+    x, y, heading = np.asarray(ego)[hit, t].T  # each (k,): the terminal pose of each collided episode
+    boxes = np.asarray(cars)[hit, t]  # (k, n, 5)
+    active = np.asarray(car_active, bool)[hit, t]  # (k, n)
+    hl, hw = 0.5 * car_length, 0.5 * car_width
+    extent = np.asarray(oriented_half_extent_y(heading, hl, hw))
+    wall = (y - extent <= 1e-3) | (y + extent >= road_width - 1e-3) | ~active.any(axis=1)
+    dx = np.zeros_like(x)
+    if boxes.shape[1] > 0:
+        gap = obb_aabb_gap(
+            x[:, None], y[:, None], heading[:, None], hl, hw, boxes[..., 0], boxes[..., 1], hl, hw
+        )
+        struck = np.argmin(np.where(active, np.asarray(gap), np.inf), axis=1)
+        dx = np.take_along_axis(boxes[..., 0], struck[:, None], axis=1)[:, 0] - x
+    ahead = ~wall & (dx > hl)
+    beside = ~wall & ~ahead & (dx + hl >= 0.0)
+    return CollisionKinds(
+        wall=int(wall.sum()),
+        car_ahead=int(ahead.sum()),
+        car_beside=int(beside.sum()),
+        car_unseen=int((~wall & ~ahead & ~beside).sum()),
+    )
+
+
+def batch_collision_kinds(batch: EpisodeBatch, params: SimParams) -> CollisionKinds:
+    """`collision_kinds` of a batch of rollouts in the simulator `params`."""
+    return collision_kinds(
+        np.asarray(batch.ego),
+        np.asarray(batch.cars),
+        np.asarray(batch.car_active),
+        np.asarray(batch.collision),
+        np.asarray(batch.length),
+        road_width=params.road_width,
+        car_length=params.car_length,
+        car_width=params.car_width,
+    )

@@ -77,6 +77,36 @@ def oriented_half_extent_y(heading: jax.Array, half_length: float, half_width: f
     return half_length * jnp.abs(jnp.sin(heading)) + half_width * jnp.abs(jnp.cos(heading))
 
 
+def obb_aabb_gap(
+    x: jax.Array,
+    y: jax.Array,
+    heading: jax.Array,
+    half_length: float,
+    half_width: float,
+    cx: jax.Array,
+    cy: jax.Array,
+    box_half_length: float,
+    box_half_width: float,
+) -> jax.Array:
+    """The largest gap (m) along the four separating axes (SAT) between a rectangle rotated by
+    `heading` and an axis-aligned box: > 0 where they are apart, <= 0 where they touch or overlap.
+    Shapes broadcast between (x, y, heading) and (cx, cy).
+    """
+    c, s = jnp.cos(heading), jnp.sin(heading)
+    ddx, ddy = cx - x, cy - y
+    # Box axes x and y.
+    r_x = half_length * jnp.abs(c) + half_width * jnp.abs(s)
+    r_y = half_length * jnp.abs(s) + half_width * jnp.abs(c)
+    gap_x = jnp.abs(ddx) - (r_x + box_half_length)
+    gap_y = jnp.abs(ddy) - (r_y + box_half_width)
+    # The rotated rectangle's axes u = (c, s) and v = (-s, c).
+    r_u = box_half_length * jnp.abs(c) + box_half_width * jnp.abs(s)
+    r_v = box_half_length * jnp.abs(s) + box_half_width * jnp.abs(c)
+    gap_u = jnp.abs(ddx * c + ddy * s) - (half_length + r_u)
+    gap_v = jnp.abs(-ddx * s + ddy * c) - (half_width + r_v)
+    return jnp.maximum(jnp.maximum(gap_x, gap_y), jnp.maximum(gap_u, gap_v))
+
+
 def obb_aabb_overlap(
     x: jax.Array,
     y: jax.Array,
@@ -88,21 +118,7 @@ def obb_aabb_overlap(
     box_half_length: float,
     box_half_width: float,
 ) -> jax.Array:
-    """Whether a rectangle rotated by `heading` and an axis-aligned box touch or overlap (SAT).
-
-    Separating-axis test over the four edge normals; touching (zero gap) counts as a collision.
-    Shapes broadcast between (x, y, heading) and (cx, cy).
-    """
-    c, s = jnp.cos(heading), jnp.sin(heading)
-    ddx, ddy = cx - x, cy - y
-    # Box axes x and y.
-    r_x = half_length * jnp.abs(c) + half_width * jnp.abs(s)
-    r_y = half_length * jnp.abs(s) + half_width * jnp.abs(c)
-    sep_x = jnp.abs(ddx) > r_x + box_half_length
-    sep_y = jnp.abs(ddy) > r_y + box_half_width
-    # The rotated rectangle's axes u = (c, s) and v = (-s, c).
-    r_u = box_half_length * jnp.abs(c) + box_half_width * jnp.abs(s)
-    r_v = box_half_length * jnp.abs(s) + box_half_width * jnp.abs(c)
-    sep_u = jnp.abs(ddx * c + ddy * s) > half_length + r_u
-    sep_v = jnp.abs(-ddx * s + ddy * c) > half_width + r_v
-    return ~(sep_x | sep_y | sep_u | sep_v)
+    """Whether a rectangle rotated by `heading` and an axis-aligned box touch or overlap (SAT):
+    `obb_aabb_gap <= 0` (touching, a zero gap, counts as a collision). Shapes broadcast."""
+    gap = obb_aabb_gap(x, y, heading, half_length, half_width, cx, cy, box_half_length, box_half_width)
+    return gap <= 0.0
