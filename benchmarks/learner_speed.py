@@ -10,8 +10,9 @@
    thread by default (measured faster than torch's default here; see --torch-threads).
 3. The floor: one compiled update at batch 32, timed in a scan of updates, against
    FLOPs per update / the measured matmul rate of this machine (1024^3 float32 matmuls under XLA),
-   both in CPU seconds of this process, i.e. per core (the update runs on about one core; the big
-   matmul on all of them), best of 7 interleaved rounds.
+   both in CPU seconds of this process, i.e. per core, best of 7 interleaved rounds. XLA runs on one
+   core by default, as under the `irldrive` command (`irldrive.cpu_threads`: split over two cores,
+   the small kernels of an update spend more CPU in the split than they save; --xla-threads all).
 
 FLOPs per update (2 per multiply-add, dense layers only): the online forward pass on s and the target
 forward pass on s' (2 x forward), the weight gradients of every layer (1 x forward) and the input
@@ -35,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from irldrive.cpu_threads import limit_xla_threads
 from irldrive.rewards import handmade_weights
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.learner import adam_init, update_step
@@ -203,8 +205,14 @@ def main() -> None:
         help="PyTorch threads for SB3 (default 1: its best here; torch's default of one per core "
         "collapses to ~25 steps/s when the two cores are shared)",
     )
+    ap.add_argument(
+        "--xla-threads",
+        default="1",
+        help="cores XLA splits a kernel over, as the irldrive command (default 1; 'all': every core)",
+    )
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     args = ap.parse_args()
+    xla_threads = limit_xla_threads(None if args.xla_threads == "all" else int(args.xla_threads))
     params = SimParams()
 
     ours = irldrive_speed(
@@ -225,6 +233,7 @@ def main() -> None:
     flops = update_flops(32, params)
     floor = flops / rate
     result = {
+        "xla_threads": xla_threads,
         "updates_per_env_step": args.updates_per_step,
         "batch_size": args.batch,
         "irldrive": ours,
@@ -239,7 +248,10 @@ def main() -> None:
     if args.json:
         print(json.dumps(result, indent=2))
         return
-    print(f"updates per env step {args.updates_per_step}, batch {args.batch}, network 208-160-160-3")
+    print(
+        f"updates per env step {args.updates_per_step}, batch {args.batch}, network 208-160-160-3, "
+        f"XLA on {xla_threads} core(s)"
+    )
     for name, r in (("irldrive", ours), ("stable-baselines3", theirs)):
         print(
             f"  {name:18s} {r['env_steps_per_s']:10,.0f} env steps/s {r['updates_per_s']:9,.0f} updates/s "

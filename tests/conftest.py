@@ -10,7 +10,11 @@ from pathlib import Path
 
 from hypothesis import HealthCheck, settings
 
+from irldrive.cpu_threads import limit_xla_threads
 from irldrive.jaxcache import enable_compilation_cache
+
+# As the command line: XLA on one core; each xdist worker on its own one (gw0 -> the first, ...).
+limit_xla_threads(1, offset=int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:] or 0))
 
 # One compilation cache for both xdist workers, the CLI calls and later runs of this checkout.
 os.environ.setdefault(

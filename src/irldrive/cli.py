@@ -8,6 +8,7 @@ import importlib
 import sys
 
 from irldrive import __version__
+from irldrive.cpu_threads import limit_xla_threads, requested_threads
 from irldrive.errors import UserError
 from irldrive.jaxcache import enable_compilation_cache
 
@@ -42,8 +43,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    enable_compilation_cache()
     try:
+        limit_xla_threads(requested_threads())
+        enable_compilation_cache()
         return int(args.func(args) or 0)
     except UserError as e:
         print(f"irldrive: error: {e}", file=sys.stderr)

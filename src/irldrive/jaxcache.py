@@ -2,7 +2,9 @@
 training chunk take tens of seconds to compile on a small CPU, and the same programs recur in every
 run, so the `irldrive` command keeps compiled programs on disk (keyed by program and JAX version).
 
-Location: $IRLDRIVE_JAX_CACHE, else $XDG_CACHE_HOME/irldrive/jax, else ~/.cache/irldrive/jax.
+Location: $IRLDRIVE_JAX_CACHE, else $XDG_CACHE_HOME/irldrive/jax, else ~/.cache/irldrive/jax, in a
+folder per XLA thread count (`irldrive.cpu_threads`): a program compiled for two threads is split in
+two and sums in another order, so a run must not pick it up when it runs on one.
 IRLDRIVE_JAX_CACHE=off turns it off.
 """
 
@@ -13,6 +15,8 @@ from pathlib import Path
 
 import jax
 
+from irldrive.cpu_threads import xla_threads
+
 
 def cache_dir() -> Path | None:
     """Where compiled programs are kept, None when turned off."""
@@ -20,9 +24,11 @@ def cache_dir() -> Path | None:
     if setting.lower() in ("off", "0", "no", "false"):
         return None
     if setting:
-        return Path(setting)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "irldrive" / "jax"
+        root = Path(setting)
+    else:
+        root = Path(os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")) / "irldrive" / "jax"
+    threads = xla_threads()
+    return root / ("threads-default" if threads is None else f"threads-{threads}")
 
 
 def enable_compilation_cache(path: Path | None = None) -> Path | None:

@@ -159,23 +159,28 @@ def clipped_adam_step(
 ) -> tuple[QNetwork, AdamState]:
     """Clip the gradients to a global L2 norm of max_grad_norm, then one Adam step.
 
-    The same arithmetic as `optax.chain(optax.clip_by_global_norm(c), optax.adam(lr, eps=eps))` (the
-    tests compare them), written as one pass per layer: optax's chain walks the ~60k parameters in
-    several passes, which on CPU costs more than the network's own backward pass.
+    The arithmetic of `optax.chain(optax.clip_by_global_norm(c), optax.adam(lr, eps=eps))` (the tests
+    compare them), written as one pass per layer: optax's chain walks the ~60k parameters in several
+    passes, which on CPU costs more than the network's own backward pass. The bias corrections are
+    folded into two scalars (Kingma & Ba's "epsilon hat" form of section 2):
+    lr (m / c1) / (sqrt(v / c2) + eps) = [lr sqrt(c2) / c1] m / (sqrt(v) + eps sqrt(c2)), which saves two
+    of the five element-wise multiplies and divides per parameter (about 15 us of the update's 220).
     """
     b1, b2 = 0.9, 0.999
     leaves = jax.tree.leaves(grads)
     norm = jnp.sqrt(sum(jnp.vdot(g.ravel(), g.ravel()) for g in leaves))
-    keep = norm < config.max_grad_norm
+    scale = jnp.where(norm < config.max_grad_norm, 1.0, config.max_grad_norm / norm)
     count = state.steps + 1
     c1 = 1.0 - b1 ** count.astype(jnp.float32)
-    c2 = 1.0 - b2 ** count.astype(jnp.float32)
+    root_c2 = jnp.sqrt(1.0 - b2 ** count.astype(jnp.float32))
+    step_size = config.learning_rate * root_c2 / c1
+    eps = config.adam_eps * root_c2
 
     def one(p: jax.Array, g: jax.Array, m: jax.Array, v: jax.Array) -> tuple[jax.Array, ...]:
-        g = jnp.where(keep, g, (g / norm) * config.max_grad_norm)
+        g = g * scale
         m = (1.0 - b1) * g + b1 * m
         v = (1.0 - b2) * jnp.square(g) + b2 * v
-        return p - config.learning_rate * ((m / c1) / (jnp.sqrt(v / c2) + config.adam_eps)), m, v
+        return p - step_size * m / (jnp.sqrt(v) + eps), m, v
 
     flat, treedef = jax.tree.flatten(params)
     out = [

@@ -1,0 +1,69 @@
+"""How many cores XLA's CPU backend splits a kernel over: one, by default, for the `irldrive` command.
+
+XLA cuts every elementwise kernel (and the matmuls) into one piece per core of the process's affinity
+mask. irldrive's kernels are small (a 60k-parameter Adam step, 32- and 64-row matmuls, 16 roads), and
+the cut costs more than it gains: on a two-core machine `irldrive train --reward handmade` trained in
+13.0 s on one core against 24.3 s on both, and one compiled DQN update took 220 us of CPU against
+522 us. One thread also makes a run's numbers independent of the machine's core count (a split
+changes the order of floating-point sums). Big batches do gain from more cores (the simulator at
+4096 roads, `benchmarks/sim_speed.py`, which does not call this).
+
+JAX has no option for it; the answer of its maintainers is the affinity mask, which XLA reads once,
+when it creates its CPU client (jax-ml/jax#1539). So `limit_xla_threads` narrows the mask, creates
+the client, and restores the mask: Python, NumPy and the window keep every core.
+
+IRLDRIVE_CPU_THREADS = N (a positive integer) or "all" overrides the default of 1.
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax
+
+from irldrive.errors import UserError
+
+ENV_VAR = "IRLDRIVE_CPU_THREADS"
+
+_chosen: int | None = None
+
+
+def requested_threads(default: int = 1) -> int | None:
+    """The thread count asked for: $IRLDRIVE_CPU_THREADS, else `default`; None means every core."""
+    setting = os.environ.get(ENV_VAR, "").strip()
+    if not setting:
+        return default
+    if setting.lower() == "all":
+        return None
+    if not setting.isdigit() or int(setting) < 1:
+        raise UserError(f"{ENV_VAR}={setting!r}: expected a positive integer or 'all'")
+    return int(setting)
+
+
+def limit_xla_threads(threads: int | None, *, offset: int = 0) -> int:
+    """Create JAX's CPU client with `threads` cores (None: all), the `offset`-th ones of the mask on.
+
+    Must run before the first JAX computation; later calls (and platforms without affinity masks)
+    leave the client as it is. Returns the number of cores XLA was given.
+    """
+    global _chosen
+    if _chosen is not None:
+        return _chosen
+    if not hasattr(os, "sched_setaffinity"):  # macOS, Windows: XLA uses every core
+        _chosen = os.cpu_count() or 1
+        return _chosen
+    mask = sorted(os.sched_getaffinity(0))
+    n = len(mask) if threads is None else min(threads, len(mask))
+    keep = {mask[(offset + i) % len(mask)] for i in range(n)}
+    os.sched_setaffinity(0, keep)
+    try:
+        jax.devices("cpu")  # creates the client: its thread pool is sized by the mask now
+    finally:
+        os.sched_setaffinity(0, set(mask))
+    _chosen = n
+    return n
+
+
+def xla_threads() -> int | None:
+    """The cores given to XLA by `limit_xla_threads`, None if it has not run."""
+    return _chosen
