@@ -30,7 +30,8 @@ def _no_training(*args, **kwargs):  # type: ignore[no-untyped-def]
 
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):  # type: ignore[no-untyped-def]
-    """One --quick benchmark (4 methods x demos 1,2 x 1 seed), with the progress bar on."""
+    """One --quick benchmark (4 methods x demos 1,2 and the true-reward reference, 1 seed), with the
+    progress bar on."""
     root = tmp_path_factory.mktemp("bench")
     argv = ["benchmark-irl", "--reward", "keep_right", "--quick", "--json"]
     argv += ["--out", str(root / "out"), "--expert-cache", str(root / "experts")]
@@ -44,7 +45,7 @@ def test_quick_benchmark_end_to_end(quick_run, capsys, monkeypatch) -> None:  # 
     rows = json.loads(capsys.readouterr().out)  # stdout holds the JSON only, the progress is on stderr
     assert [(r["method"], r["demos"]) for r in rows] == [
         (m, n) for m in ("bc", "projection", "max_margin", "mwal") for n in (1, 2)
-    ]
+    ] + [("true_reward", 0)]
     for row in rows:
         assert set(row) >= KEYS | HARDER_KEYS
         assert row["seeds"] == 1 and row["score_ci95"] is None  # one seed: no interval over seeds
@@ -55,7 +56,10 @@ def test_quick_benchmark_end_to_end(quick_run, capsys, monkeypatch) -> None:  # 
         assert row["seconds"] > 0.0
 
     results = json.loads((out / "results.json").read_text())
-    assert results["rows"] == rows and len(results["runs"]) == 8
+    assert results["rows"] == rows and len(results["runs"]) == 9
+    # the reference trains on w* for the IRL loop's RL budget: 2 iterations x 50 x 8 roads (--quick)
+    true = next(r for r in results["runs"] if r["method"] == "true_reward")
+    assert true["demos"] == 0 and true["env_steps"] == 2 * 50 * 8
     for traffic in ("normal", "harder"):
         ref = results["reference"][traffic]
         assert ref["expert_return"] > ref["random_return"]
@@ -69,13 +73,14 @@ def test_quick_benchmark_end_to_end(quick_run, capsys, monkeypatch) -> None:  # 
     expected = (bc["normal"]["return"] - ref["random_return"]) / (ref["expert_return"] - ref["random_return"])
     assert bc["normal"]["score"] == pytest.approx(expected)
     table = (out / "table.md").read_text()
-    assert "| max-margin | 2 |" in table and "--quick" in table
+    assert "| max-margin | 2 |" in table and "| DQN on w* | - |" in table and "--quick" in table
     assert (out / "score_vs_demos.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
     # A second call finds every run finished (and the expert cached): nothing is trained again.
     real_bc = benchmark.train_bc
     monkeypatch.setattr(benchmark, "run_irl", _no_training)
     monkeypatch.setattr(benchmark, "train_bc", _no_training)
+    monkeypatch.setattr(benchmark, "train", _no_training)
     monkeypatch.setattr(experts, "train", _no_training)
     assert main([*argv, "--no-progress"]) == 0
     assert json.loads(capsys.readouterr().out) == rows
@@ -179,6 +184,18 @@ def _run(method: str, demos: int, seed: int, score: float) -> dict:  # type: ign
         "normal": part,
         "harder": part,
     }
+
+
+def test_the_true_reward_reference_runs_once_per_seed() -> None:
+    keys = [(k.method, k.demos, k.seed) for k in benchmark.plan(("bc", "true_reward"), (1, 3), 2)]
+    assert keys == [
+        ("true_reward", 0, 0), ("bc", 1, 0), ("bc", 3, 0),
+        ("true_reward", 0, 1), ("bc", 1, 1), ("bc", 3, 1),
+    ]  # fmt: skip
+    runs = [_run("true_reward", 0, s, v) for s, v in enumerate((0.8, 0.9))] + [_run("bc", 1, 0, 0.5)]
+    rows = benchmark.aggregate(runs, ("bc", "true_reward"), (1, 3))
+    assert [(r["method"], r["demos"], r["seeds"]) for r in rows] == [("bc", 1, 1), ("true_reward", 0, 2)]
+    assert rows[1]["score"] == pytest.approx(0.85)
 
 
 def test_aggregate_gives_the_student_t_interval_over_seeds() -> None:

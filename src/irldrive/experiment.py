@@ -14,9 +14,10 @@ four still fit the 3-minute budget. Reading an iteration as one episode (3000 ep
 steps) would be about 20 times the work.
 
 The updates use 5-step targets (`dqn.n_step` = 5; plain DQN is 1). Over seeds 0-2 the final agent
-collided in 21.5%, 10.5% and 9.0% of the held-out scenarios (largest Table 1 gaps 0.225, 0.543,
-0.229); with 1-step targets at seed 0 in 23.5% (gap 0.292). On the hand-made reward the 5-step
-targets were clearly better (see `DQNConfig.n_step`).
+collided in 13.0%, 8.5% and 13.5% of the held-out scenarios (largest Table 1 gaps 0.315, 0.088,
+0.396; XLA on one core, 2026-12-14); eight updates per iteration instead of four gave no clear gain
+(16.5% and 10.5%, gaps 0.158 and 0.397, seeds 0-1). On the hand-made reward the 5-step targets were
+better (see `DQNConfig.n_step`).
 """
 
 from __future__ import annotations

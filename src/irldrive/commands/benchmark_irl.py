@@ -28,6 +28,7 @@ from irldrive.groundtruth.benchmark import (
     QUICK_DEMOS,
     QUICK_SEEDS,
     TRAFFIC,
+    TRUE_REWARD,
     Benchmark,
     aggregate,
     load_config,
@@ -42,9 +43,15 @@ DEFAULT_SEEDS = "5"
 TABLE_FILE = "table.md"
 RESULTS_FILE = "results.json"
 FIGURE_FILE = "score_vs_demos.png"
-METHOD_LABELS = {"bc": "BC", "projection": "projection", "max_margin": "max-margin", "mwal": "MWAL"}
-"""Short names for tables (BC: behaviour cloning)."""
-LEGEND_LABELS = {**METHOD_LABELS, "bc": "behaviour cloning"}
+METHOD_LABELS = {
+    "bc": "BC",
+    "projection": "projection",
+    "max_margin": "max-margin",
+    "mwal": "MWAL",
+    "true_reward": "DQN on w*",
+}
+"""Short names for tables (BC: behaviour cloning; DQN on w*: the true-reward reference)."""
+LEGEND_LABELS = {**METHOD_LABELS, "bc": "behaviour cloning", "true_reward": "DQN on w* (IRL's RL budget)"}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -54,8 +61,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         description=(
             "For each method x number of demonstrations x seed: learn from the demonstrations of an "
             "optimal expert for the reward, then score the policy on held-out scenarios of the normal "
-            "and of a harder traffic (0 = random policy, 1 = expert). Resumable: finished runs in --out "
-            "are skipped, the expert is cached."
+            "and of a harder traffic (0 = random policy, 1 = expert). The method true_reward uses no "
+            "demonstrations: the DQN trained on the reward itself for the IRL loop's RL budget. "
+            "Resumable: finished runs in --out are skipped, the expert is cached."
         ),
     )
     p.add_argument(
@@ -232,7 +240,7 @@ COLUMNS = (
 def _cells(row: dict[str, Any]) -> list[str]:
     return [
         METHOD_LABELS[row["method"]],
-        str(row["demos"]),
+        "-" if row["method"] == TRUE_REWARD else str(row["demos"]),
         _score_text(row, ""),
         _pct(row["collision_rate"]),
         _num(row["feature_gap"]),
@@ -278,7 +286,8 @@ def markdown_table(
         f"Reward `{reward}`, {seeds} seed(s) per row. Score: 0 = random policy, 1 = expert, with its 95% "
         "interval over seeds; collisions and gap (the feature gap ||mu_E - mu_A||) are means over seeds, "
         "first on held-out scenarios of the demonstrations' traffic, then of the harder traffic; seconds: "
-        "wall time of learning. BC = behaviour cloning.",
+        "wall time of learning. BC = behaviour cloning. DQN on w* = no demonstrations: the IRL step's DQN "
+        "trained on the true reward for the IRL loop's whole RL budget, what IRL reaches if it finds w*.",
         "",
         f"`{command}`",
         "",
@@ -305,9 +314,11 @@ def figure(
     the 95% interval over seeds (band; at two seeds Student's t spans 12.7 standard errors and would
     hide the rest: the table gives it). The y-axis spans the scores themselves."""
     fig, axes = new_figure(ncols=2, figsize=(9.0, 3.4))
-    demos = sorted({r["demos"] for r in rows})
+    demos = sorted({r["demos"] for r in rows if r["method"] != TRUE_REWARD})
     log_x = len(demos) > 1 and demos[-1] / demos[0] >= 10
-    colours = dict(zip(METHODS, ("tab:blue", "tab:orange", "tab:green", "tab:red"), strict=True))
+    colours = dict(
+        zip(METHODS, ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple"), strict=True)
+    )
     for ax, traffic in zip(axes, TRAFFIC, strict=True):
         prefix = "" if traffic == "normal" else f"{traffic}_"
         points = [r[traffic]["score"] for r in runs if r[traffic]["score"] is not None]
@@ -317,6 +328,11 @@ def figure(
             if not mine:
                 continue
             colour = colours[method]
+            if method == TRUE_REWARD:  # no demonstrations: a level across the panel
+                ax.axhline(
+                    mine[0][f"{prefix}score"], color=colour, linestyle="-.", label=LEGEND_LABELS[method]
+                )
+                continue
             x = [r["demos"] for r in mine]
             ax.plot(
                 x, [r[f"{prefix}score"] for r in mine], marker="o", color=colour, label=LEGEND_LABELS[method]

@@ -8,6 +8,10 @@ Protocol, for a reward w* (`catalog.resolve_reward`):
                 demonstrations (nested sets, so a larger n only adds data)
     learn       bc: `baselines.bc.train_bc` on their (phi, action) pairs; projection / max_margin /
                 mwal: `irl.loop.run_irl` with mu_E of the n demonstrations, irl.seed + s, dqn.seed + s
+    reference   true_reward: no demonstrations (demos = 0, once per seed): the IRL step's DQN trained
+                on w* itself for the IRL loop's whole RL budget (irl.iterations x irl.rl_iterations
+                iterations, one session, dqn.seed + s). What an IRL method could reach if it recovered
+                w* exactly: the line between "IRL did not find the reward" and "the RL step is short"
     score       the learned policy (for IRL the loop's `final_choice`: one network or a mixture) on
                 eval.episodes held-out scenarios (eval.seed) of the normal traffic and of
                 `traffic.harder_traffic`, each against the expert and the random policy on the same
@@ -59,14 +63,17 @@ from irldrive.io import atomic_write_text
 from irldrive.irl.loop import final_choice, load_iteration_network, run_irl
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.network import QNetwork
-from irldrive.rl.policy import rollout_greedy
+from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE, rollout_greedy
+from irldrive.rl.session import train
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch
 from irldrive.sim.scenarios import random_scenarios
 
-METHODS = ("bc", "projection", "max_margin", "mwal")
+METHODS = ("bc", "projection", "max_margin", "mwal", "true_reward")
 """Every method, in the order tables list them."""
 IRL_METHODS = ("projection", "max_margin", "mwal")
+TRUE_REWARD = "true_reward"
+"""The reference that learns from w* instead of demonstrations (its rows have demos = 0)."""
 TRAFFIC = ("normal", "harder")
 """The held-out traffic settings: the demonstrations' own, and `traffic.harder_traffic`."""
 OWN_SECTIONS = ("bc", "expert", "expert_selection")
@@ -193,9 +200,20 @@ class RunKey(NamedTuple):
         return f"{self.method}-d{self.demos}-s{self.seed}"
 
 
+def demo_counts(method: str, demos: Sequence[int]) -> tuple[int, ...]:
+    """The numbers of demonstrations a method runs at: `demos`, or (0,) for the true-reward reference."""
+    return (0,) if method == TRUE_REWARD else tuple(demos)
+
+
 def plan(methods: Sequence[str], demos: Sequence[int], seeds: int) -> list[RunKey]:
     """Every run, seed by seed (a killed benchmark has finished whole seeds first)."""
-    return [RunKey(m, n, s) for s in range(seeds) for n in demos for m in methods]
+    return [
+        RunKey(m, n, s)
+        for s in range(seeds)
+        for n in sorted({0, *demos})
+        for m in methods
+        if n in demo_counts(m, demos)
+    ]
 
 
 DEMO_BLOCK = 16
@@ -405,6 +423,15 @@ class Benchmark:
             )
             jax.block_until_ready(net)
             return net, time.perf_counter() - t0, {}
+        if key.method == TRUE_REWARD:
+            iterations = cfg.irl.iterations * cfg.irl.rl_iterations
+            dqn = replace(cfg.dqn, seed=cfg.dqn.seed + key.seed, total_steps=iterations * cfg.dqn.n_envs)
+            say(f"DQN on w* for {iterations} iterations ({dqn.total_steps:,} env steps)")
+            rl_dir = self.run_dir(key) / "rl"
+            killed = (rl_dir / CHECKPOINT_DIR / CHECKPOINT_FILE).exists()  # continue where it stopped
+            result = train(dqn, self.weights, params, out_dir=rl_dir, resume=killed)
+            self.log(f"{key.name}: trained in {result.seconds:.1f} s")
+            return result.q_network, result.seconds, {"env_steps": dqn.total_steps}
         mu_e, _ = feature_expectations_from_batch(
             batch, gamma=cfg.dqn.gamma, n_bins=params.n_bins, absorbing=cfg.dqn.absorbing_collisions
         )
@@ -459,7 +486,7 @@ def aggregate(
     rate, feature gap and seconds; the harder traffic's under `harder_*`."""
     rows = []
     for method in methods:
-        for n in demos:
+        for n in demo_counts(method, demos):
             cell = [r for r in results if r["method"] == method and r["demos"] == n]
             if not cell:
                 continue

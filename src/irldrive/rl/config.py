@@ -53,8 +53,8 @@ class DQNConfig:
     n_step: int = 5
     """Steps of reward summed before the target bootstraps (1: plain DQN; n: sum_{k<n} gamma^k r_{t+k}
     + gamma^n V(s_{t+n}), cut at the episode's end), so a collision's cost reaches n steps back per
-    update. 5: on the hand-made reward at the default budget, 95.4/94.5/85.5% of 1,000 episodes
-    collision-free over seeds 0-2, against 93.5/69.8/91.8% with 1."""
+    update. 5: on the hand-made reward at the default budget, 94.8/95.0/93.1% of 1,000 episodes
+    collision-free over seeds 0-2, against 93.1/92.1/92.7% with 1."""
     absorbing_collisions: bool = False
     """A collision state is absorbing: the episode stops, but its reward w·phi(s_T) counts for ever
     after (TD target r / (1 - gamma); mu adds gamma^(T+1) phi(s_T)). False: nothing after a collision
