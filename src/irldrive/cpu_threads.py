@@ -5,8 +5,8 @@ mask. irldrive's kernels are small (a 60k-parameter Adam step, 32- and 64-row ma
 the cut costs more than it gains: on a two-core machine `irldrive train --reward handmade` trained in
 13.0 s on one core against 24.3 s on both, and one compiled DQN update took 220 us of CPU against
 522 us. One thread also makes a run's numbers independent of the machine's core count (a split
-changes the order of floating-point sums). Big batches do gain from more cores (the simulator at
-4096 roads, `benchmarks/sim_speed.py`, which does not call this).
+changes the order of floating-point sums). Big batches can gain from more cores, so
+`benchmarks/sim_speed.py`, which times the simulator at up to 4096 roads, does not call this.
 
 JAX has no option for it; the answer of its maintainers is the affinity mask, which XLA reads once,
 when it creates its CPU client (jax-ml/jax#1539). So `limit_xla_threads` narrows the mask, creates
