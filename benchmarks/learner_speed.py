@@ -128,7 +128,9 @@ def irldrive_speed(
         train_frequency=1,
         gradient_steps=round(gradient_steps),
         learning_starts=1_000,
-        n_step=1,  # SB3's DQN has 1-step targets: compare the same algorithm
+        n_step=1,  # SB3's DQN has 1-step targets and hard target copies: compare the same algorithm
+        target_update_interval=250,
+        tau=1.0,
         total_steps=steps,
         chunk_steps=min(steps, 20_000),
     )

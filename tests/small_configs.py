@@ -11,6 +11,7 @@ TINY_DQN = DQNConfig(
     batch_size=32,
     chunk_steps=400,
     target_update_interval=50,
+    tau=1.0,
     learning_rate=1e-3,
     checkpoint_every=1,
 )

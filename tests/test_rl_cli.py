@@ -18,6 +18,7 @@ SMALL = [
     "dqn.batch_size=32",
     "dqn.chunk_steps=400",
     "dqn.target_update_interval=50",
+    "dqn.tau=1.0",
     "dqn.learning_rate=1e-3",
     "dqn.checkpoint_every=1",
 ]

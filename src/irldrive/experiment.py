@@ -32,6 +32,13 @@ from irldrive.experts.scripted import ScriptedStyle
 from irldrive.rl.config import DQNConfig
 from irldrive.sim.params import SimParams
 
+IRL_DQN = DQNConfig(gradient_steps=4, n_step=5, target_update_interval=250, tau=1.0)
+"""The IRL step's DQN: 4 updates per iteration, 5-step targets, a hard target copy every 250 updates.
+DQNConfig's Polyak default (better for `irldrive train` on the hand-made reward) measured on the paper
+run, seeds 0/1: collisions 10.5/9.0%, largest Table 1 gaps 0.403/0.132, against 13.0/8.5% and
+0.315/0.088 with hard copies: no clear gain, and every IRL and benchmark figure of the README is
+measured with hard copies."""
+
 
 def _positive_int(value: object) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and value >= 1
@@ -128,7 +135,7 @@ class ExperimentConfig:
     """A label for reports."""
     sim: SimParams = field(default_factory=SimParams)
     demos: DemosConfig = field(default_factory=DemosConfig)
-    dqn: DQNConfig = field(default_factory=lambda: DQNConfig(gradient_steps=4, n_step=5))
+    dqn: DQNConfig = field(default_factory=lambda: IRL_DQN)
     """The RL step; 4 updates per DQN iteration (see the module docstring)."""
     irl: IRLConfig = field(default_factory=IRLConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)

@@ -131,6 +131,7 @@ _QUICK_DQN: dict[str, Any] = {
     "batch_size": 32,
     "chunk_steps": 400,
     "target_update_interval": 50,
+    "tau": 1.0,
     "learning_rate": 1e-3,
     "checkpoint_every": 1,
 }

@@ -74,8 +74,9 @@ class ExpertSelection:
                 raise ValueError(f"ExpertSelection.{name} must be an integer >= 1, got {value!r}")
 
 
-EXPERT_DQN = DQNConfig(total_steps=2_000_000, n_step=1)
-"""Each session: 2M env steps (62.5k updates); with the default three seeds, 6M steps in all."""
+EXPERT_DQN = DQNConfig(total_steps=2_000_000, n_step=1, target_update_interval=250, tau=1.0)
+"""Each session: 2M env steps (62.5k updates); with the default three seeds, 6M steps in all. Plain
+DQN (1-step targets, a hard target copy every 250 updates), as the experts of the README's figures."""
 
 EXPERT_SELECTION = ExpertSelection()
 

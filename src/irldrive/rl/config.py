@@ -44,17 +44,22 @@ class DQNConfig:
     """Gradients are clipped to this global L2 norm."""
     huber_delta: float = 1.0
     """The Huber loss is quadratic within this TD error and linear beyond."""
-    target_update_interval: int = 250
+    target_update_interval: int = 1
     """Updates between two target-network updates."""
-    tau: float = 1.0
-    """Target update: target <- tau * online + (1 - tau) * target (1 = a hard copy)."""
+    tau: float = 0.005
+    """Target update: target <- tau * online + (1 - tau) * target (1 = a hard copy). Default: Polyak
+    averaging after every update; on the hand-made reward at the default budget 96.4/97.5/95.8% of
+    1,000 episodes collision-free over seeds 0-2, against 94.8/95.0/93.1% with a hard copy every 250
+    updates (a copy every 1,000: 85.4% at seed 0). The IRL step and the ground-truth experts keep hard
+    copies (`irldrive.experiment`, `irldrive.groundtruth.experts`)."""
     double_dqn: bool = False
     """Double DQN: the online network picks the next action, the target network values it."""
     n_step: int = 5
     """Steps of reward summed before the target bootstraps (1: plain DQN; n: sum_{k<n} gamma^k r_{t+k}
     + gamma^n V(s_{t+n}), cut at the episode's end), so a collision's cost reaches n steps back per
-    update. 5: on the hand-made reward at the default budget, 94.8/95.0/93.1% of 1,000 episodes
-    collision-free over seeds 0-2, against 93.1/92.1/92.7% with 1."""
+    update. 5: on the hand-made reward at the default budget (with hard target copies every 250
+    updates), 94.8/95.0/93.1% of 1,000 episodes collision-free over seeds 0-2, against 93.1/92.1/92.7%
+    with 1."""
     absorbing_collisions: bool = False
     """A collision state is absorbing: the episode stops, but its reward w·phi(s_T) counts for ever
     after (TD target r / (1 - gamma); mu adds gamma^(T+1) phi(s_T)). False: nothing after a collision
