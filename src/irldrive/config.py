@@ -92,7 +92,7 @@ def from_dict(cls: type[T], data: dict[str, Any], *, where: str) -> T:
         if isinstance(v, dict) and dataclasses.is_dataclass(default):
             # A partial section starts from the field's own default (ExperimentConfig's dqn has
             # gradient_steps = 4, not DQNConfig's 1), not from the section class's defaults.
-            v = _merge(to_dict(default), v)
+            v = merge_tables(to_dict(default), v)
         kwargs[k] = _coerce(v, hints[k], f"{where}.{k}")
     try:
         return cls(**kwargs)
@@ -109,11 +109,11 @@ def _default_of(f: dataclasses.Field[Any]) -> Any:
     return None
 
 
-def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
+def merge_tables(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
     """`base` with `update`'s entries on top, tables merged recursively."""
     out = dict(base)
     for k, v in update.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        out[k] = merge_tables(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out
 
 

@@ -41,7 +41,7 @@ import jax
 import numpy as np
 
 from irldrive.baselines.bc import train_bc
-from irldrive.config import apply_overrides, from_dict, read_toml, to_dict
+from irldrive.config import apply_overrides, from_dict, merge_tables, read_toml, to_dict
 from irldrive.data.feature_expectations import feature_expectations_from_batch
 from irldrive.data.trajectories import Trajectories
 from irldrive.errors import UserError
@@ -156,7 +156,7 @@ def load_config(
     naming the file and field; also when the expert's discount differs from the score's (dqn.gamma)."""
     data: dict[str, Any] = read_toml(path) if path is not None else {}
     if quick:
-        data = _merge(data, QUICK_SETTINGS)
+        data = merge_tables(data, QUICK_SETTINGS)
     data = apply_overrides(data, list(overrides))
     where = str(path) if path is not None else "config"
     own = {k: data.pop(k) for k in OWN_SECTIONS if k in data}
@@ -180,13 +180,6 @@ def _table(value: object, where: str) -> dict[str, Any]:
     if not isinstance(value, dict):
         raise UserError(f"{where}: expected a table, got {value!r}")
     return value
-
-
-def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for k, v in top.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
 
 
 class RunKey(NamedTuple):

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 
 from irldrive.sim.dynamics import bicycle_step_action
 from irldrive.sim.fusion import materialize
-from irldrive.sim.geometry import obb_aabb_overlap, oriented_half_extent_y
+from irldrive.sim.geometry import obb_aabb_gap, oriented_half_extent_y
 from irldrive.sim.params import SimParams
 from irldrive.sim.sensors import distance_bins, sensor_distances
 from irldrive.sim.state import SimState
@@ -62,7 +62,8 @@ def collided(state: SimState, params: SimParams) -> jax.Array:
     wall = (state.ego_y - extent <= 0.0) | (state.ego_y + extent >= params.road_width)
     if params.max_cars == 0:
         return wall
-    hits = obb_aabb_overlap(
+    # touching (a zero gap) counts as a collision
+    gap = obb_aabb_gap(
         state.ego_x,
         state.ego_y,
         state.ego_heading,
@@ -73,6 +74,7 @@ def collided(state: SimState, params: SimParams) -> jax.Array:
         half_l,
         half_w,
     )
+    hits = gap <= 0.0
     return wall | jnp.any(hits & state.car_active)
 
 

@@ -105,20 +105,3 @@ def obb_aabb_gap(
     gap_u = jnp.abs(ddx * c + ddy * s) - (half_length + r_u)
     gap_v = jnp.abs(-ddx * s + ddy * c) - (half_width + r_v)
     return jnp.maximum(jnp.maximum(gap_x, gap_y), jnp.maximum(gap_u, gap_v))
-
-
-def obb_aabb_overlap(
-    x: jax.Array,
-    y: jax.Array,
-    heading: jax.Array,
-    half_length: float,
-    half_width: float,
-    cx: jax.Array,
-    cy: jax.Array,
-    box_half_length: float,
-    box_half_width: float,
-) -> jax.Array:
-    """Whether a rectangle rotated by `heading` and an axis-aligned box touch or overlap (SAT):
-    `obb_aabb_gap <= 0` (touching, a zero gap, counts as a collision). Shapes broadcast."""
-    gap = obb_aabb_gap(x, y, heading, half_length, half_width, cx, cy, box_half_length, box_half_width)
-    return gap <= 0.0
