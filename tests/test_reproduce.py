@@ -47,6 +47,11 @@ def test_reproduce_quick_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     for key in ("collision_rate", "max_table1_gap", "lane_keeping", "rms_lateral_jerk"):
         assert set(ev[key]) == {"agent", "expert"}
     assert ev["expert"]["collision_rate"] == 0.0
+    sight = ev["agent"]["collision_sight"]
+    assert (
+        set(sight) == {"car_collisions", "lost_from_view"}
+        and sight["lost_from_view"] <= sight["car_collisions"]
+    )
     assert np.asarray(ev["table1_gaps"]).shape == (8, 7)
     report = (out / "report.md").read_text()
     assert "Table 1" in report and "figures/scenarios.png" in report

@@ -152,6 +152,7 @@ def run(args: argparse.Namespace) -> int:
         "collision_rate": evaluation.collision_rate,
         "mean_length": evaluation.mean_length,
         "collision_kinds": evaluation.kinds._asdict(),
+        "collision_sight": evaluation.sight.summary(),
         "seed": args.eval_seed,
         "train_seconds": result.seconds,
     }

@@ -25,6 +25,7 @@ from irldrive.io import atomic_write_text
 from irldrive.irl.loop import STATE_FILE, IRLHistory, final_choice, load_iteration_network
 from irldrive.rl.policy import rollout_greedy
 from irldrive.sim.collision_kinds import batch_collision_kinds
+from irldrive.sim.collision_sight import collision_sight
 from irldrive.sim.rollout import EpisodeBatch, rollout_episodes
 from irldrive.sim.scenarios import random_scenarios
 from irldrive.sim.state import SimState
@@ -76,11 +77,14 @@ def driving_metrics(batch: EpisodeBatch, config: ExperimentConfig) -> dict[str, 
     )
     jerk = lateral_jerk(b.ego[..., 2], b.valid, speed=config.sim.speed, dt=config.sim.dt)
     kinds = batch_collision_kinds(b, config.sim)
+    sight = collision_sight(b, config.sim)
     time_in_lane = np.bincount(b.lane[b.valid], minlength=config.sim.n_lanes) / max(1, int(b.valid.sum()))
     return {
         "collision_rate": crash.value,
         "collision_rate_ci95": [crash.low, crash.high],
         "collisions_by_kind": kinds._asdict(),
+        # counts only (a mixture sums them over its components' runs, as collisions_by_kind)
+        "collision_sight": {"car_collisions": sight.collisions, "lost_from_view": int(sight.lost.sum())},
         "lane_keeping": lk.share_within,
         "mean_abs_lane_offset": lk.mean_abs_offset,
         "lane_changes_per_episode": lk.lane_changes_per_episode,

@@ -142,6 +142,15 @@ def write_report(out: Path) -> Path:
             "the agent cuts back in front of a car it has just passed, which the binned features cannot "
             "show (no rear sensors, no memory of the last frames). The expert reads the true state."
         )
+    sight = a.get("collision_sight", {})
+    n_car, n_lost = sight.get("car_collisions", 0), sight.get("lost_from_view", 0)
+    if n_car and n_lost >= 0.5 * n_car:
+        differ.append(
+            f"In {n_lost} of the agent's {n_car} collisions with a car, the car struck had been in view "
+            "and then out of every sensor's view before the impact (`irldrive.sim.collision_sight`): the 13 "
+            "rays are 15 degrees apart, so a car in the next lane 20-38 m ahead reads on no sensor, and a "
+            "policy of the current features alone (the paper's network) cannot remember a car it has lost."
+        )
     if cells.max() > paper.max():
         b, k = np.unravel_index(int(np.argmax(cells)), cells.shape)
         differ.append(

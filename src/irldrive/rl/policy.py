@@ -19,6 +19,7 @@ import numpy as np
 from irldrive.errors import UserError
 from irldrive.rl.network import QNetwork
 from irldrive.sim.collision_kinds import CollisionKinds, batch_collision_kinds
+from irldrive.sim.collision_sight import CollisionSight, collision_sight
 from irldrive.sim.core import Observation
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch, Policy, rollout_episodes
@@ -57,6 +58,8 @@ class Evaluation(NamedTuple):
     """Mean episode length (steps; max_steps for an episode without a collision)."""
     kinds: CollisionKinds
     """What the collisions were with (they sum to `collisions`)."""
+    sight: CollisionSight
+    """How long the car struck had been in view before each collision with a car."""
 
     @property
     def collision_rate(self) -> float:
@@ -68,7 +71,7 @@ class Evaluation(NamedTuple):
             f"{self.episodes - self.collisions}/{self.episodes} episodes without a collision "
             f"({100 * (1 - self.collision_rate):.1f}%), mean length {self.mean_length:.1f} steps; "
             f"collisions with a wall {k.wall}, a car ahead {k.car_ahead}, beside {k.car_beside}, "
-            f"unseen behind {k.car_unseen}"
+            f"unseen behind {k.car_unseen}" + (f"; {self.sight.describe()}" if self.sight.collisions else "")
         )
 
 
@@ -81,6 +84,7 @@ def evaluate_greedy(
     key = jax.random.key(seed)
     collisions, lengths = 0, []
     kinds = np.zeros(len(CollisionKinds._fields), np.int64)
+    sights: list[CollisionSight] = []
     for start in range(0, episodes, batch):
         n = min(batch, episodes - start)
         k_init, k_run = jax.random.split(jax.random.fold_in(key, start))
@@ -88,11 +92,13 @@ def evaluate_greedy(
         collisions += int(np.sum(np.asarray(out.collision)))
         lengths.append(np.asarray(out.length))
         kinds += np.asarray(batch_collision_kinds(out, params))
+        sights.append(collision_sight(out, params))
     return Evaluation(
         episodes=episodes,
         collisions=collisions,
         mean_length=float(np.concatenate(lengths).mean()),
         kinds=CollisionKinds(*(int(k) for k in kinds)),
+        sight=CollisionSight(*(np.concatenate(parts) for parts in zip(*sights, strict=True))),
     )
 
 

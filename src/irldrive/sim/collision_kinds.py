@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax.numpy as jnp
 import numpy as np
 
 from irldrive.sim.geometry import obb_aabb_gap, oriented_half_extent_y
@@ -52,12 +53,9 @@ def collision_kinds(
     hl, hw = 0.5 * car_length, 0.5 * car_width
     extent = np.asarray(oriented_half_extent_y(heading, hl, hw))
     wall = (y - extent <= 1e-3) | (y + extent >= road_width - 1e-3) | ~active.any(axis=1)
+    struck, _ = struck_car(np.stack([x, y, heading], axis=-1), boxes, active, car_length, car_width)
     dx = np.zeros_like(x)
     if boxes.shape[1] > 0:
-        gap = obb_aabb_gap(
-            x[:, None], y[:, None], heading[:, None], hl, hw, boxes[..., 0], boxes[..., 1], hl, hw
-        )
-        struck = np.argmin(np.where(active, np.asarray(gap), np.inf), axis=1)
         dx = np.take_along_axis(boxes[..., 0], struck[:, None], axis=1)[:, 0] - x
     ahead = ~wall & (dx > hl)
     beside = ~wall & ~ahead & (dx + hl >= 0.0)
@@ -67,6 +65,24 @@ def collision_kinds(
         car_beside=int(beside.sum()),
         car_unseen=int((~wall & ~ahead & ~beside).sum()),
     )
+
+
+def struck_car(
+    ego: np.ndarray, cars: np.ndarray, active: np.ndarray, car_length: float, car_width: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The car slot nearest to touching each pose, by separating-axis gap: ego (k, 3) x, y, heading,
+    cars (k, n, 5), active (k, n) -> (slot (k,) int, touches (k,) bool: the gap is not positive, the
+    simulator's own test, `irldrive.sim.core.collided`). With no car slots: slot 0, touches False."""
+    if cars.shape[1] == 0:
+        return np.zeros(ego.shape[0], np.int64), np.zeros(ego.shape[0], bool)
+    hl, hw = 0.5 * car_length, 0.5 * car_width
+    raw = obb_aabb_gap(
+        jnp.asarray(ego[:, 0:1]), jnp.asarray(ego[:, 1:2]), jnp.asarray(ego[:, 2:3]), hl, hw,
+        jnp.asarray(cars[..., 0]), jnp.asarray(cars[..., 1]), hl, hw,
+    )  # fmt: skip
+    gap = np.where(active, np.asarray(raw), np.inf)
+    slot = np.argmin(gap, axis=1)
+    return slot, np.take_along_axis(gap, slot[:, None], axis=1)[:, 0] <= 0.0
 
 
 def batch_collision_kinds(batch: EpisodeBatch, params: SimParams) -> CollisionKinds:

@@ -1,0 +1,142 @@
+"""How long the car an agent struck had been in view of its sensors: was a crash a surprise, or a
+car the agent had seen and then lost from view?
+
+The 13 rays are 15 degrees apart, so from a lane centre at heading 0 a car in the *next* lane is seen
+only up to about 20 m ahead (by the 15 degree ray; the ray straight ahead stays in the agent's own
+lane out to the full 38.4 m): a car there 20-38 m ahead reads on no sensor. A car seen ahead in the
+agent's lane drops out of view when the agent moves over beside it, and comes back only once it is
+near. A policy of the current features alone (the paper's network) cannot remember it; this module
+counts how often that is what happened before a collision.
+
+Per collision with a car (wall collisions are left out), from an `EpisodeBatch`:
+
+- *in view*: the car is the first thing some ray hits (its ray-box distance is that sensor's
+  reading, under the range);
+- *first seen*: seconds from the first step the car was in view (since it appeared in its slot) to
+  the collision;
+- *last seen continuously*: seconds of the unbroken stretch in view that ends at the collision;
+- *lost from view*: the car was out of every ray's view for at least one step between the two.
+
+Plain NumPy over the episodes' arrays (it runs once per evaluation, on the collided episodes only).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from irldrive.sim.collision_kinds import struck_car
+from irldrive.sim.geometry import ray_box_distance_dir
+from irldrive.sim.params import SimParams
+from irldrive.sim.rollout import EpisodeBatch
+
+RESPAWN_JUMP = 5.0
+"""A car slot whose x moves by more than this between two steps (m) holds a new car (a respawn):
+cars move at most car_speed_max * dt = 1.2 m per step."""
+
+
+class CollisionSight(NamedTuple):
+    """Sight of the struck car before each collision with a car; arrays of one entry per collision."""
+
+    first_seen: np.ndarray
+    """(k,) float: seconds from the first step the car was in view to the collision."""
+    last_seen: np.ndarray
+    """(k,) float: seconds of the unbroken stretch in view that ends at the collision."""
+    lost: np.ndarray
+    """(k,) bool: the car was out of every sensor's view at some step between the two."""
+
+    @property
+    def collisions(self) -> int:
+        """Collisions with a car."""
+        return int(self.lost.shape[0])
+
+    def summary(self) -> dict[str, float | int | None]:
+        """Counts and medians, for evaluation.json (None where there is no collision with a car)."""
+        n = self.collisions
+        return {
+            "car_collisions": n,
+            "lost_from_view": int(self.lost.sum()),
+            "median_first_seen_s": float(np.median(self.first_seen)) if n else None,
+            "median_last_seen_s": float(np.median(self.last_seen)) if n else None,
+        }
+
+    def describe(self) -> str:
+        """One sentence for the command line ("" without a collision with a car)."""
+        n = self.collisions
+        if n == 0:
+            return ""
+        return (
+            f"the car struck was first seen a median {np.median(self.first_seen):.1f} s before the impact "
+            f"and had been out of every sensor's view since in {int(self.lost.sum())} of {n} car collisions"
+        )
+
+
+@partial(jax.jit, static_argnames="params")
+def car_in_view(
+    ego: jax.Array, car_x: jax.Array, car_y: jax.Array, distances: jax.Array, params: SimParams
+) -> jax.Array:
+    """Whether one car is the first hit of some ray: ego (..., 3), car_x and car_y (...), distances
+    (..., n_sensors) the recorded readings (m) -> (...) bool. The rays are cast as the sensors cast
+    them (`geometry.ray_box_distance_dir`)."""
+    heading = ego[..., 2:3] + jnp.asarray(params.sensor_angles, jnp.float32)  # (..., n_sensors)
+    hl, hw, r = 0.5 * params.car_length, 0.5 * params.car_width, params.sensor_range
+    d = ray_box_distance_dir(
+        ego[..., 0:1],
+        ego[..., 1:2],
+        jnp.cos(heading),
+        jnp.sin(heading),
+        car_x[..., None],
+        car_y[..., None],
+        hl,
+        hw,
+        r,
+    )
+    # the reading is this car's distance: nothing nearer on that ray (float32 readings: 1 cm slack)
+    return jnp.any((d < r - 1e-3) & (jnp.abs(d - distances) < 1e-2), axis=-1)
+
+
+def collision_sight(batch: EpisodeBatch, params: SimParams) -> CollisionSight:
+    """`CollisionSight` of every collision with a car in a batch of rollouts."""
+    length = np.asarray(batch.length)
+    ego, cars = np.asarray(batch.ego), np.asarray(batch.cars)
+    active = np.asarray(batch.car_active, bool)
+    rows = np.arange(length.shape[0])
+    slot, touches = struck_car(
+        ego[rows, length], cars[rows, length], active[rows, length], params.car_length, params.car_width
+    )
+    pick = np.asarray(batch.collision) & touches
+    if not pick.any():
+        return CollisionSight(np.zeros(0), np.zeros(0), np.zeros(0, bool))
+    # cast over every episode of the batch, so that one compiled shape serves every evaluation
+    car = np.take_along_axis(cars, slot[:, None, None, None], axis=2)[:, :, 0]  # (E, T+1, 5)
+    seen = np.asarray(
+        car_in_view(batch.ego, jnp.asarray(car[..., 0]), jnp.asarray(car[..., 1]), batch.distances, params)
+    )
+    length, car, seen = length[pick], car[pick], seen[pick]
+    alive = np.take_along_axis(active, slot[:, None, None], axis=2)[pick, :, 0]  # (m, T+1)
+    seen = seen & alive
+    steps = np.arange(seen.shape[1])
+    before = steps[None, :] <= length[:, None]
+    # the struck car's life in its slot starts at the last step at or before the collision that
+    # follows an empty slot or a respawn (the car at the collision is alive by construction)
+    starts = np.ones_like(alive)
+    starts[:, 1:] = ~alive[:, :-1] | (np.abs(np.diff(car[..., 0], axis=1)) > RESPAWN_JUMP)
+    start = np.max(np.where(starts & before, steps[None, :], 0), axis=1)
+    in_life = (steps[None, :] >= start[:, None]) & before
+    seen = seen & in_life
+    any_seen = seen.any(axis=1)
+    first = np.where(any_seen, np.argmax(seen, axis=1), length)
+    # the unbroken stretch in view ending at the collision: the last unseen step of the life before it
+    unseen_in_life = in_life & ~seen
+    last_gap = np.max(np.where(unseen_in_life, steps[None, :], -1), axis=1)
+    run_start = np.maximum(last_gap + 1, start)
+    lost = any_seen & (last_gap > first)
+    return CollisionSight(
+        first_seen=(length - first) * params.dt,
+        last_seen=np.where(seen[np.arange(len(length)), length], (length - run_start) * params.dt, 0.0),
+        lost=lost,
+    )
