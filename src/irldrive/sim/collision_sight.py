@@ -60,8 +60,8 @@ class CollisionSight(NamedTuple):
         return {
             "car_collisions": n,
             "lost_from_view": int(self.lost.sum()),
-            "median_first_seen_s": float(np.median(self.first_seen)) if n else None,
-            "median_last_seen_s": float(np.median(self.last_seen)) if n else None,
+            "median_first_seen_s": round(float(np.median(self.first_seen)), 3) if n else None,
+            "median_last_seen_s": round(float(np.median(self.last_seen)), 3) if n else None,
         }
 
     def describe(self) -> str:
