@@ -114,30 +114,34 @@ def _batch(episodes: list[dict]) -> EpisodeBatch:
 def test_sight_of_a_car_seen_lost_and_struck() -> None:
     lane0 = (0.0, PARAMS.lane_centre(0), 0.0)
     at = lambda x, dy=0.0: (x, PARAMS.lane_centre(0) + dy, 0.0)  # noqa: E731
+    approach = [(at(15.0), 30.0, 1, True), (at(22.0), 30.0, 1, True), (at(30.0, 2.3), 30.0, 1, True)]
     seen_lost_struck = (
         [(lane0, 30.0, 0, True)] * 5  # ahead in the agent's lane: seen by sensor 0 (steps 0-4)
-        + [(lane0, 30.0, 1, True)] * 5  # 30 m ahead in the next lane: in the blind spot (5-9)
-        # the agent closes in (the car stays at x = 30): seen again from step 10, struck at 12
-        + [(at(15.0), 30.0, 1, True), (at(22.0), 30.0, 1, True), (at(30.0, 2.3), 30.0, 1, True)]
+        + [(lane0, 30.0, 1, True)] * 12  # 30 m ahead in the next lane: in the blind spot (5-16, 1.2 s)
+        + approach  # the agent closes in (the car stays at x = 30): seen again from step 17, struck at 19
     )
-    # the same, but the slot is empty in steps 5-9: the car struck arrives at step 10
-    arrives = seen_lost_struck[:5] + [(lane0, 30.0, 1, False)] * 5 + seen_lost_struck[10:]
-    no_crash = [(lane0, 30.0, 1, True)] * 13
-    wall = [(lane0, 30.0, 1, True)] * 12 + [((0.0, 0.8, 0.0), 30.0, 1, True)]
+    # a flicker: out of view for 0.3 s only (steps 5-7), then in view until the impact
+    flicker = seen_lost_struck[:5] + [(lane0, 30.0, 1, True)] * 3 + [(at(12.0), 30.0, 1, True)] * 9 + approach
+    # the slot is empty in steps 5-16: the car struck arrives at step 17
+    arrives = seen_lost_struck[:5] + [(lane0, 30.0, 1, False)] * 12 + approach
+    no_crash = [(lane0, 30.0, 1, True)] * 20
+    wall = [(lane0, 30.0, 1, True)] * 19 + [((0.0, 0.8, 0.0), 30.0, 1, True)]
     batch = _batch(
         [
             _episode(seen_lost_struck, True),
+            _episode(flicker, True),
             _episode(arrives, True),
             _episode(no_crash, False),
             _episode(wall, True),
         ]
     )
     sight = collision_sight(batch, PARAMS)
-    assert sight.collisions == 2  # the wall and the episode without a collision are left out
-    np.testing.assert_allclose(sight.first_seen, [1.2, 0.2], atol=1e-6)
-    np.testing.assert_allclose(sight.last_seen, [0.2, 0.2], atol=1e-6)
-    np.testing.assert_array_equal(sight.lost, [True, False])
+    assert sight.collisions == 3  # the wall and the episode without a collision are left out
+    np.testing.assert_allclose(sight.first_seen, [1.9, 1.9, 0.2], atol=1e-6)
+    np.testing.assert_allclose(sight.last_seen, [0.2, 1.1, 0.2], atol=1e-6)
+    np.testing.assert_allclose(sight.longest_gap, [1.2, 0.3, 0.0], atol=1e-6)
+    np.testing.assert_array_equal(sight.lost, [True, False, False])
     assert sight.summary() == pytest.approx(
-        {"car_collisions": 2, "lost_from_view": 1, "median_first_seen_s": 0.7, "median_last_seen_s": 0.2}
+        {"car_collisions": 3, "lost_from_view": 1, "median_first_seen_s": 1.9, "median_last_seen_s": 0.2}
     )
-    assert "1 of 2 car collisions" in sight.describe()
+    assert "1 of 3 had been out of every sensor's view for 1 s or more" in sight.describe()

@@ -19,6 +19,7 @@ import numpy as np
 
 from irldrive.config import apply_overrides, from_dict, read_toml, to_dict, write_toml
 from irldrive.errors import UserError
+from irldrive.eval.figures import write_collisions_figure
 from irldrive.io import atomic_save_npy, atomic_write_text
 from irldrive.rewards import handmade_weights, load_weights
 from irldrive.rl.config import DQNConfig
@@ -27,6 +28,7 @@ from irldrive.sim.params import SimParams
 CONFIG_FILE = "config.toml"
 WEIGHTS_FILE = "weights.npy"
 CURVE_FILE = "figures/learning_curve.png"
+COLLISIONS_FILE = "figures/collisions.png"
 EVALUATION_FILE = "evaluation.json"
 
 
@@ -157,7 +159,8 @@ def run(args: argparse.Namespace) -> int:
         "train_seconds": result.seconds,
     }
     atomic_write_text(out / EVALUATION_FILE, json.dumps(summary, indent=2) + "\n")
+    crashes = write_collisions_figure(evaluation.first_batch, params, out / COLLISIONS_FILE)
     print(f"trained in {result.seconds:.1f} s")
     print(f"greedy policy: {evaluation.summary()}")
-    print(f"wrote {out / CURVE_FILE}, {out / EVALUATION_FILE}")
+    print(f"wrote {out / CURVE_FILE}, {out / EVALUATION_FILE}" + (f", {crashes}" if crashes else ""))
     return 0

@@ -17,6 +17,7 @@ import jax
 import numpy as np
 
 from irldrive.data.feature_expectations import feature_expectations_from_batch
+from irldrive.eval.figures import write_collisions_figure
 from irldrive.eval.metrics import collision_rate, lane_keeping, lateral_jerk
 from irldrive.eval.table1 import gap_table, paper_table1, table1_cells, table1_csv, table1_markdown
 from irldrive.experiment import ExperimentConfig, load_experiment
@@ -31,6 +32,8 @@ from irldrive.sim.scenarios import random_scenarios
 from irldrive.sim.state import SimState
 
 EVALUATION_FILE = "evaluation.json"
+COLLISIONS_FIGURE = "figures/collisions.png"
+"""The last seconds before the final policy's first collisions with a car (none: no file)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -129,9 +132,12 @@ def evaluate_run(out: Path) -> dict[str, Any]:
 
     choice = final_choice(config, history)
     records, mus = [], []
+    main_component = max(choice, key=lambda k: choice[k])
     for i in choice:
         batch = rollout_greedy(load_iteration_network(run.out, i), key, initial, config.sim)
         records.append(driving_metrics(batch, config))
+        if i == main_component:
+            write_collisions_figure(batch, config.sim, run.out / COLLISIONS_FIGURE)
         mus.append(
             np.asarray(
                 feature_expectations_from_batch(

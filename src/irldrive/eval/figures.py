@@ -1,6 +1,7 @@
 """The paper's figures as PNG: the learned weights per sensor and bin (its Figure 2), the agent's paths
 in four fixed scenarios after chosen IRL iterations beside the expert's (its Figure 3), and the margin
-t over the iterations."""
+t over the iterations; and the last seconds before an evaluation's collisions, with when the car
+struck was in view."""
 
 from __future__ import annotations
 
@@ -8,16 +9,22 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
+from matplotlib.lines import Line2D
 
 from irldrive.render.drawing import (
+    AGENT_COLOUR,
     CAR_COLOUR,
     car_track_segments,
+    draw_cars,
     draw_paths,
     draw_road,
     new_figure,
+    path_x_range,
     save_figure,
 )
+from irldrive.sim.collision_sight import sight_of, struck_car_views
 from irldrive.sim.params import SimParams
+from irldrive.sim.rollout import EpisodeBatch
 
 # One colour per sensor, as the paper's colour-code guide (tab10 order).
 SENSOR_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2")
@@ -111,3 +118,78 @@ def scenario_paths_figure(
     handles, _labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, ["expert", "agent"], loc="outside upper right", ncol=2, frameon=False)
     return save_figure(fig, path)
+
+
+def collisions_figure(
+    batch: EpisodeBatch,
+    params: SimParams,
+    path: Path,
+    *,
+    panels: int = 4,
+    seconds: float = 10.0,
+) -> Path | None:
+    """The last `seconds` before the first `panels` collisions with a car of a batch, one road each:
+    the agent's path (red), the car it struck (thick blue where some sensor saw it, dotted grey
+    where no sensor did: `irldrive.sim.collision_sight`), the other car's track (thin), both cars'
+    outlines at the impact. Returns None (and writes nothing) without a collision with a car."""
+    views = struck_car_views(batch, params)
+    sight = sight_of(views, params.dt)
+    n = min(panels, views.episode.shape[0])
+    if n == 0:
+        return None
+    ego, cars = np.asarray(batch.ego), np.asarray(batch.cars)
+    active = np.asarray(batch.car_active, bool)
+    fig, axes = new_figure(nrows=n, figsize=(11.0, 2.3 * n))
+    window = round(seconds / params.dt)
+    for r in range(n):
+        ax = axes[r]
+        e, slot, t1 = int(views.episode[r]), int(views.slot[r]), int(views.length[r])
+        t0 = max(0, t1 - window)
+        agent_xy = ego[e, t0 : t1 + 1, :2]
+        struck_xy = cars[e, t0 : t1 + 1, slot, :2]
+        seen = views.seen[r, t0 : t1 + 1]
+        alive = np.arange(t0, t1 + 1) >= int(views.start[r])
+        others = [k for k in range(cars.shape[2]) if k != slot]
+        tracks = car_track_segments(cars[e, t0 : t1 + 1][:, others, :2], active[e, t0 : t1 + 1][:, others])
+        draw_road(ax, params, path_x_range([agent_xy, struck_xy[alive], *tracks], margin=params.car_length))
+        for seg in tracks:
+            ax.plot(seg[:, 0], seg[:, 1], color=CAR_COLOUR, linewidth=1.0, alpha=0.6, zorder=2)
+        # the struck car's track, one piece per run of steps in or out of view (each piece drawn to the
+        # next step's point so that the runs join)
+        for t in range(len(seen) - 1):
+            if not alive[t]:
+                continue
+            piece = struck_xy[t : t + 2]
+            if seen[t]:
+                ax.plot(
+                    piece[:, 0], piece[:, 1], color=CAR_COLOUR, linewidth=3.0, zorder=2, solid_capstyle="butt"
+                )
+            else:
+                ax.plot(piece[:, 0], piece[:, 1], color="#b0b0b0", linewidth=2.0, linestyle=":", zorder=2)
+        draw_cars(ax, struck_xy[-1:], params)
+        draw_cars(ax, agent_xy[-1:], params, headings=ego[e, t1, 2:3], colour=AGENT_COLOUR)
+        draw_paths(ax, [agent_xy], [None], legend=False)
+        ax.plot(*agent_xy[-1], "X", color="black", markersize=9, zorder=5)
+        out_of_view = float(np.sum(~seen[alive][: len(seen[alive]) - 1])) * params.dt if alive.any() else 0.0
+        ax.set_title(
+            f"episode {e}: the car struck was first seen {sight.first_seen[r]:.1f} s before the impact; "
+            f"out of every sensor's view for {out_of_view:.1f} s of the last {(t1 - t0) * params.dt:.0f} s",
+            fontsize="small",
+        )
+        ax.set_xlabel("")
+    handles = [
+        Line2D([], [], color=AGENT_COLOUR, linewidth=2.0, label="agent"),
+        Line2D([], [], color=CAR_COLOUR, linewidth=3.0, label="car struck, in view of some sensor"),
+        Line2D([], [], color="#b0b0b0", linewidth=2.0, linestyle=":", label="... out of every sensor's view"),
+        Line2D([], [], color=CAR_COLOUR, linewidth=1.0, alpha=0.6, label="the other car"),
+    ]
+    fig.legend(handles=handles, loc="outside lower center", ncol=4, frameon=False, fontsize="small")
+    return save_figure(fig, path)
+
+
+def write_collisions_figure(batch: EpisodeBatch, params: SimParams, path: Path) -> Path | None:
+    """`collisions_figure` of a batch at `path`; without a collision with a car, removes a stale one."""
+    written = collisions_figure(batch, params, path)
+    if written is None:
+        Path(path).unlink(missing_ok=True)
+    return written

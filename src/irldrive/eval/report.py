@@ -11,7 +11,7 @@ import numpy as np
 import tomli_w
 
 from irldrive.errors import UserError
-from irldrive.eval.evaluate import EVALUATION_FILE, RunData, load_run
+from irldrive.eval.evaluate import COLLISIONS_FIGURE, EVALUATION_FILE, RunData, load_run
 from irldrive.eval.figures import margin_figure, scenario_paths_figure, weights_figure
 from irldrive.eval.table1 import paper_table1, table1_markdown
 from irldrive.experiment import experiment_to_dict
@@ -144,12 +144,18 @@ def write_report(out: Path) -> Path:
         )
     sight = a.get("collision_sight", {})
     n_car, n_lost = sight.get("car_collisions", 0), sight.get("lost_from_view", 0)
-    if n_car and n_lost >= 0.5 * n_car:
+    if n_car:
         differ.append(
-            f"In {n_lost} of the agent's {n_car} collisions with a car, the car struck had been in view "
-            "and then out of every sensor's view before the impact (`irldrive.sim.collision_sight`): the 13 "
-            "rays are 15 degrees apart, so a car in the next lane 20-38 m ahead reads on no sensor, and a "
-            "policy of the current features alone (the paper's network) cannot remember a car it has lost."
+            f"Of the agent's {n_car} collisions with a car, {n_lost} came after the car struck had been out of "
+            "every sensor's view for 1 s or more since it was first seen (`irldrive.sim.collision_sight`; the "
+            "13 rays are 15 degrees apart, so a car in the next lane 20-38 m ahead reads on no sensor); in the "
+            f"other {n_car - n_lost} the agent had the car in view, but for flickers between rays, and did not "
+            "get out of its way."
+            + (
+                f" `{COLLISIONS_FIGURE}` draws the first four."
+                if (run.out / COLLISIONS_FIGURE).exists()
+                else ""
+            )
         )
     if cells.max() > paper.max():
         b, k = np.unravel_index(int(np.argmax(cells)), cells.shape)
@@ -177,6 +183,13 @@ def write_report(out: Path) -> Path:
         for i in range(len(history.ts))
     )
     rel = {k: p.relative_to(run.out).as_posix() for k, p in figs.items()}
+    collisions = (
+        "\n## The last 10 s before the first collisions with a car\n\n"
+        "Thick blue: the car struck while some sensor saw it; dotted grey: while none did.\n\n"
+        f"![collisions]({COLLISIONS_FIGURE})\n"
+        if (run.out / COLLISIONS_FIGURE).exists()
+        else ""
+    )
     text = f"""# irldrive report: {config.name}
 
 Projection-based IRL with a DQN (Sharifzadeh et al. 2016, Algorithm 1), method `{config.irl.method}`,
@@ -234,7 +247,7 @@ Sensor 0's weight against distance: rank correlation {pattern["sensor0_rank_corr
 ![margin]({rel["margin"]})
 
 ![learning curves]({rel["learning_curves"]})
-
+{collisions}
 ## Configuration
 
 ```toml

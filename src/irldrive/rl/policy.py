@@ -60,6 +60,8 @@ class Evaluation(NamedTuple):
     """What the collisions were with (they sum to `collisions`)."""
     sight: CollisionSight
     """How long the car struck had been in view before each collision with a car."""
+    first_batch: EpisodeBatch
+    """The first `batch` episodes as host arrays (for figures)."""
 
     @property
     def collision_rate(self) -> float:
@@ -85,6 +87,7 @@ def evaluate_greedy(
     collisions, lengths = 0, []
     kinds = np.zeros(len(CollisionKinds._fields), np.int64)
     sights: list[CollisionSight] = []
+    first: EpisodeBatch | None = None
     for start in range(0, episodes, batch):
         n = min(batch, episodes - start)
         k_init, k_run = jax.random.split(jax.random.fold_in(key, start))
@@ -93,12 +96,15 @@ def evaluate_greedy(
         lengths.append(np.asarray(out.length))
         kinds += np.asarray(batch_collision_kinds(out, params))
         sights.append(collision_sight(out, params))
+        first = jax.device_get(out) if first is None else first
+    assert first is not None  # episodes >= 1: at least one batch ran
     return Evaluation(
         episodes=episodes,
         collisions=collisions,
         mean_length=float(np.concatenate(lengths).mean()),
         kinds=CollisionKinds(*(int(k) for k in kinds)),
         sight=CollisionSight(*(np.concatenate(parts) for parts in zip(*sights, strict=True))),
+        first_batch=first,
     )
 
 

@@ -1,12 +1,11 @@
-"""How long the car an agent struck had been in view of its sensors: was a crash a surprise, or a
-car the agent had seen and then lost from view?
+"""How long the car an agent struck had been in view of its sensors before the collision: a surprise,
+a car seen and then lost from view, or a car in view all along that the policy did not get away from?
 
 The 13 rays are 15 degrees apart, so from a lane centre at heading 0 a car in the *next* lane is seen
 only up to about 20 m ahead (by the 15 degree ray; the ray straight ahead stays in the agent's own
-lane out to the full 38.4 m): a car there 20-38 m ahead reads on no sensor. A car seen ahead in the
-agent's lane drops out of view when the agent moves over beside it, and comes back only once it is
-near. A policy of the current features alone (the paper's network) cannot remember it; this module
-counts how often that is what happened before a collision.
+lane out to the full 38.4 m): a car there 20-38 m ahead reads on no sensor, and a car between two
+rays flickers out of view for a step or two. This module measures what the struck car looked like to
+the sensors before each collision.
 
 Per collision with a car (wall collisions are left out), from an `EpisodeBatch`:
 
@@ -14,10 +13,11 @@ Per collision with a car (wall collisions are left out), from an `EpisodeBatch`:
   reading, under the range);
 - *first seen*: seconds from the first step the car was in view (since it appeared in its slot) to
   the collision;
-- *last seen continuously*: seconds of the unbroken stretch in view that ends at the collision;
-- *lost from view*: the car was out of every ray's view for at least one step between the two.
+- *last seen*: seconds of the unbroken stretch in view that ends at the collision;
+- *lost from view*: between the two, the car was out of every ray's view for at least
+  `LOST_SECONDS` without a break (shorter gaps are flickers between rays).
 
-Plain NumPy over the episodes' arrays (it runs once per evaluation, on the collided episodes only).
+Plain NumPy over the episodes' arrays after one jitted ray cast (it runs once per evaluation).
 """
 
 from __future__ import annotations
@@ -37,6 +37,8 @@ from irldrive.sim.rollout import EpisodeBatch
 RESPAWN_JUMP = 5.0
 """A car slot whose x moves by more than this between two steps (m) holds a new car (a respawn):
 cars move at most car_speed_max * dt = 1.2 m per step."""
+LOST_SECONDS = 1.0
+"""An unbroken stretch out of every sensor's view at least this long (s) counts as losing the car."""
 
 
 class CollisionSight(NamedTuple):
@@ -46,13 +48,19 @@ class CollisionSight(NamedTuple):
     """(k,) float: seconds from the first step the car was in view to the collision."""
     last_seen: np.ndarray
     """(k,) float: seconds of the unbroken stretch in view that ends at the collision."""
-    lost: np.ndarray
-    """(k,) bool: the car was out of every sensor's view at some step between the two."""
+    longest_gap: np.ndarray
+    """(k,) float: seconds of the longest unbroken stretch out of every sensor's view between the
+    two (0 if none)."""
+
+    @property
+    def lost(self) -> np.ndarray:
+        """(k,) bool: the car was out of view for at least LOST_SECONDS in one stretch after first seen."""
+        return self.longest_gap >= LOST_SECONDS - 1e-9
 
     @property
     def collisions(self) -> int:
         """Collisions with a car."""
-        return int(self.lost.shape[0])
+        return int(self.longest_gap.shape[0])
 
     def summary(self) -> dict[str, float | int | None]:
         """Counts and medians, for evaluation.json (None where there is no collision with a car)."""
@@ -70,8 +78,10 @@ class CollisionSight(NamedTuple):
         if n == 0:
             return ""
         return (
-            f"the car struck was first seen a median {np.median(self.first_seen):.1f} s before the impact "
-            f"and had been out of every sensor's view since in {int(self.lost.sum())} of {n} car collisions"
+            f"the car struck was first seen a median {np.median(self.first_seen):.1f} s before the impact and "
+            f"was in view without a break for the last {np.median(self.last_seen):.1f} s (median); "
+            f"{int(self.lost.sum())} of {n} had been out of every sensor's view for {LOST_SECONDS:g} s or "
+            "more in between"
         )
 
 
@@ -99,8 +109,23 @@ def car_in_view(
     return jnp.any((d < r - 1e-3) & (jnp.abs(d - distances) < 1e-2), axis=-1)
 
 
-def collision_sight(batch: EpisodeBatch, params: SimParams) -> CollisionSight:
-    """`CollisionSight` of every collision with a car in a batch of rollouts."""
+class StruckCarViews(NamedTuple):
+    """Each collision with a car of a batch, with the struck car's slot and when it was in view."""
+
+    episode: np.ndarray
+    """(k,) int: the episode's index in the batch."""
+    slot: np.ndarray
+    """(k,) int: the struck car's slot."""
+    length: np.ndarray
+    """(k,) int: the collision step (the episode's length)."""
+    start: np.ndarray
+    """(k,) int: the step the struck car arrived in its slot (0 if it was there from the start)."""
+    seen: np.ndarray
+    """(k, T+1) bool: the struck car was in view at step t (False outside [start, length])."""
+
+
+def struck_car_views(batch: EpisodeBatch, params: SimParams) -> StruckCarViews:
+    """`StruckCarViews` of every collision with a car in a batch of rollouts."""
     length = np.asarray(batch.length)
     ego, cars = np.asarray(batch.ego), np.asarray(batch.cars)
     active = np.asarray(batch.car_active, bool)
@@ -110,7 +135,8 @@ def collision_sight(batch: EpisodeBatch, params: SimParams) -> CollisionSight:
     )
     pick = np.asarray(batch.collision) & touches
     if not pick.any():
-        return CollisionSight(np.zeros(0), np.zeros(0), np.zeros(0, bool))
+        empty = np.zeros(0, np.int64)
+        return StruckCarViews(empty, empty, empty, empty, np.zeros((0, ego.shape[1]), bool))
     # cast over every episode of the batch, so that one compiled shape serves every evaluation
     car = np.take_along_axis(cars, slot[:, None, None, None], axis=2)[:, :, 0]  # (E, T+1, 5)
     seen = np.asarray(
@@ -118,7 +144,6 @@ def collision_sight(batch: EpisodeBatch, params: SimParams) -> CollisionSight:
     )
     length, car, seen = length[pick], car[pick], seen[pick]
     alive = np.take_along_axis(active, slot[:, None, None], axis=2)[pick, :, 0]  # (m, T+1)
-    seen = seen & alive
     steps = np.arange(seen.shape[1])
     before = steps[None, :] <= length[:, None]
     # the struck car's life in its slot starts at the last step at or before the collision that
@@ -127,16 +152,38 @@ def collision_sight(batch: EpisodeBatch, params: SimParams) -> CollisionSight:
     starts[:, 1:] = ~alive[:, :-1] | (np.abs(np.diff(car[..., 0], axis=1)) > RESPAWN_JUMP)
     start = np.max(np.where(starts & before, steps[None, :], 0), axis=1)
     in_life = (steps[None, :] >= start[:, None]) & before
-    seen = seen & in_life
+    return StruckCarViews(
+        episode=rows[pick], slot=slot[pick], length=length, start=start, seen=seen & alive & in_life
+    )
+
+
+def collision_sight(batch: EpisodeBatch, params: SimParams) -> CollisionSight:
+    """`CollisionSight` of every collision with a car in a batch of rollouts."""
+    return sight_of(struck_car_views(batch, params), params.dt)
+
+
+def sight_of(views: StruckCarViews, dt: float) -> CollisionSight:
+    """First seen, last seen and lost from view of each collision of `views` (dt: seconds per step)."""
+    length, start, seen = views.length, views.start, views.seen
+    steps = np.arange(seen.shape[1])
+    in_life = (steps[None, :] >= start[:, None]) & (steps[None, :] <= length[:, None])
     any_seen = seen.any(axis=1)
     first = np.where(any_seen, np.argmax(seen, axis=1), length)
     # the unbroken stretch in view ending at the collision: the last unseen step of the life before it
-    unseen_in_life = in_life & ~seen
-    last_gap = np.max(np.where(unseen_in_life, steps[None, :], -1), axis=1)
+    unseen = in_life & ~seen & (steps[None, :] > first[:, None])  # out of view after first seen
+    last_gap = np.max(np.where(unseen, steps[None, :], -1), axis=1)
     run_start = np.maximum(last_gap + 1, start)
-    lost = any_seen & (last_gap > first)
+    rows = np.arange(length.shape[0])
     return CollisionSight(
-        first_seen=(length - first) * params.dt,
-        last_seen=np.where(seen[np.arange(len(length)), length], (length - run_start) * params.dt, 0.0),
-        lost=lost,
+        first_seen=(length - first) * dt,
+        last_seen=np.where(seen[rows, length], (length - np.maximum(run_start, first)) * dt, 0.0),
+        longest_gap=_longest_run(unseen) * dt,
     )
+
+
+def _longest_run(mask: np.ndarray) -> np.ndarray:
+    """(k, T) bool -> (k,) int: the longest run of consecutive True in each row."""
+    # the length of the run ending at t is t minus the last False at or before t
+    steps = np.arange(mask.shape[1])
+    last_false = np.maximum.accumulate(np.where(mask, -1, steps[None, :]), axis=1)
+    return np.max(np.where(mask, steps[None, :] - last_false, 0), axis=1, initial=0)
