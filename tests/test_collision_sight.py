@@ -3,6 +3,8 @@ the sensors themselves, and first-seen / lost-from-view on hand-built episodes."
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -111,7 +113,7 @@ def _batch(episodes: list[dict]) -> EpisodeBatch:
     )  # type: ignore[arg-type]
 
 
-def test_sight_of_a_car_seen_lost_and_struck() -> None:
+def _hand_built_batch() -> EpisodeBatch:
     lane0 = (0.0, PARAMS.lane_centre(0), 0.0)
     at = lambda x, dy=0.0: (x, PARAMS.lane_centre(0) + dy, 0.0)  # noqa: E731
     approach = [(at(15.0), 30.0, 1, True), (at(22.0), 30.0, 1, True), (at(30.0, 2.3), 30.0, 1, True)]
@@ -126,7 +128,7 @@ def test_sight_of_a_car_seen_lost_and_struck() -> None:
     arrives = seen_lost_struck[:5] + [(lane0, 30.0, 1, False)] * 12 + approach
     no_crash = [(lane0, 30.0, 1, True)] * 20
     wall = [(lane0, 30.0, 1, True)] * 19 + [((0.0, 0.8, 0.0), 30.0, 1, True)]
-    batch = _batch(
+    return _batch(
         [
             _episode(seen_lost_struck, True),
             _episode(flicker, True),
@@ -135,7 +137,10 @@ def test_sight_of_a_car_seen_lost_and_struck() -> None:
             _episode(wall, True),
         ]
     )
-    sight = collision_sight(batch, PARAMS)
+
+
+def test_sight_of_a_car_seen_lost_and_struck() -> None:
+    sight = collision_sight(_hand_built_batch(), PARAMS)
     assert sight.collisions == 3  # the wall and the episode without a collision are left out
     np.testing.assert_allclose(sight.first_seen, [1.9, 1.9, 0.2], atol=1e-6)
     np.testing.assert_allclose(sight.last_seen, [0.2, 1.1, 0.2], atol=1e-6)
@@ -145,3 +150,15 @@ def test_sight_of_a_car_seen_lost_and_struck() -> None:
         {"car_collisions": 3, "lost_from_view": 1, "median_first_seen_s": 1.9, "median_last_seen_s": 0.2}
     )
     assert "1 of 3 had been out of every sensor's view for 1 s or more" in sight.describe()
+
+
+def test_collisions_figure_draws_the_car_collisions_and_removes_a_stale_one(tmp_path: Path) -> None:
+    from irldrive.eval.figures import write_collisions_figure
+
+    batch = _hand_built_batch()
+    path = tmp_path / "figures" / "collisions.png"
+    assert write_collisions_figure(batch, PARAMS, path) == path
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    no_car_collision = batch._replace(collision=np.asarray([False, False, False, False, True]))
+    assert write_collisions_figure(no_car_collision, PARAMS, path) is None
+    assert not path.exists()
