@@ -164,9 +164,18 @@ def write_report(out: Path) -> Path:
             f"{paper.max():.3f}."
         )
     if not pattern["sensor0_grows_with_distance"]:
+        n_bins = config.sim.n_bins
+        mu0 = np.asarray(history.mu_expert, np.float64).reshape(config.sim.n_sensors, n_bins)[0]
+        far_share = float(mu0[-1] / max(mu0.sum(), 1e-12))
+        peak = pattern["sensor0_peak_bin"]
         differ.append(
-            "Sensor 0's weight does not grow with distance as in the paper's Figure 2 "
-            f"(rank correlation {pattern['sensor0_rank_correlation_with_distance']:.2f})."
+            "Sensor 0's weight does not grow with distance across its bins as in the paper's Figure 2 "
+            f"(rank correlation {pattern['sensor0_rank_correlation_with_distance']:.2f}); its largest weight is in "
+            f"bin {peak}"
+            + (" (nothing within range ahead), as the paper's maximum" if peak == n_bins - 1 else "")
+            + f". Why: the expert's sensor 0 reads its last bin in {far_share:.0%} of its discounted time, so "
+            f"the other {n_bins - 1} bins hold little of mu_E or of the agents' mu, and w = mu_E - mu_bar there "
+            "is a small difference of small numbers whose order across bins is noise."
         )
     if not pattern["sensor6_peaks_at_the_wall"]:
         differ.append(
