@@ -10,7 +10,7 @@ the sensors before each collision.
 Per collision with a car (wall collisions are left out), from an `EpisodeBatch`:
 
 - *in view*: the car is the first thing some ray hits (its ray-box distance is that sensor's
-  reading, under the range);
+  recorded reading, under the range);
 - *first seen*: seconds from the first step the car was in view (since it appeared in its slot) to
   the collision;
 - *last seen*: seconds of the unbroken stretch in view that ends at the collision;
@@ -90,8 +90,9 @@ def car_in_view(
     ego: jax.Array, car_x: jax.Array, car_y: jax.Array, distances: jax.Array, params: SimParams
 ) -> jax.Array:
     """Whether one car is the first hit of some ray: ego (..., 3), car_x and car_y (...), distances
-    (..., n_sensors) the recorded readings (m) -> (...) bool. The rays are cast as the sensors cast
-    them (`geometry.ray_box_distance_dir`)."""
+    (..., n_sensors) the recorded readings (m) -> (...) bool. The ray-box test is the sensors' own
+    (`geometry.ray_box_distance_dir`); the directions come from heading + angle rather than the
+    sensors' angle-addition formulas, a float32 difference far inside the 1 cm slack."""
     heading = ego[..., 2:3] + jnp.asarray(params.sensor_angles, jnp.float32)  # (..., n_sensors)
     hl, hw, r = 0.5 * params.car_length, 0.5 * params.car_width, params.sensor_range
     d = ray_box_distance_dir(
