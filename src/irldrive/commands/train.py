@@ -159,7 +159,9 @@ def run(args: argparse.Namespace) -> int:
         "train_seconds": result.seconds,
     }
     atomic_write_text(out / EVALUATION_FILE, json.dumps(summary, indent=2) + "\n")
-    crashes = write_collisions_figure(evaluation.first_batch, params, out / COLLISIONS_FILE)
+    crashes = write_collisions_figure(
+        evaluation.first_batch, params, out / COLLISIONS_FILE, views=evaluation.first_views
+    )
     print(f"trained in {result.seconds:.1f} s")
     print(f"greedy policy: {evaluation.summary()}")
     print(f"wrote {out / CURVE_FILE}, {out / EVALUATION_FILE}" + (f", {crashes}" if crashes else ""))

@@ -26,7 +26,7 @@ from irldrive.io import atomic_write_text
 from irldrive.irl.loop import STATE_FILE, IRLHistory, final_choice, load_iteration_network
 from irldrive.rl.policy import rollout_greedy
 from irldrive.sim.collision_kinds import batch_collision_kinds
-from irldrive.sim.collision_sight import collision_sight
+from irldrive.sim.collision_sight import StruckCarViews, sight_of, struck_car_views
 from irldrive.sim.rollout import EpisodeBatch, rollout_episodes
 from irldrive.sim.scenarios import random_scenarios
 from irldrive.sim.state import SimState
@@ -67,8 +67,11 @@ def held_out_scenarios(config: ExperimentConfig) -> tuple[jax.Array, SimState]:
     return k_run, random_scenarios(k_init, config.eval.episodes, config.sim)
 
 
-def driving_metrics(batch: EpisodeBatch, config: ExperimentConfig) -> dict[str, Any]:
-    """Collision rate, lane keeping and lateral jerk of a batch of episodes (NumPy floats)."""
+def driving_metrics(
+    batch: EpisodeBatch, config: ExperimentConfig, *, views: StruckCarViews | None = None
+) -> dict[str, Any]:
+    """Collision rate, lane keeping and lateral jerk of a batch of episodes (NumPy floats); `views`:
+    the batch's `struck_car_views`, if already computed."""
     b = jax.device_get(batch)
     crash = collision_rate(np.asarray(b.collision))
     lk = lane_keeping(
@@ -80,7 +83,7 @@ def driving_metrics(batch: EpisodeBatch, config: ExperimentConfig) -> dict[str, 
     )
     jerk = lateral_jerk(b.ego[..., 2], b.valid, speed=config.sim.speed, dt=config.sim.dt)
     kinds = batch_collision_kinds(b, config.sim)
-    sight = collision_sight(b, config.sim)
+    sight = sight_of(struck_car_views(b, config.sim) if views is None else views, config.sim.dt)
     time_in_lane = np.bincount(b.lane[b.valid], minlength=config.sim.n_lanes) / max(1, int(b.valid.sum()))
     return {
         "collision_rate": crash.value,
@@ -135,9 +138,10 @@ def evaluate_run(out: Path) -> dict[str, Any]:
     main_component = max(choice, key=lambda k: choice[k])
     for i in choice:
         batch = rollout_greedy(load_iteration_network(run.out, i), key, initial, config.sim)
-        records.append(driving_metrics(batch, config))
+        views = struck_car_views(batch, config.sim)  # once, for the metrics and the figure
+        records.append(driving_metrics(batch, config, views=views))
         if i == main_component:
-            write_collisions_figure(batch, config.sim, run.out / COLLISIONS_FIGURE)
+            write_collisions_figure(batch, config.sim, run.out / COLLISIONS_FIGURE, views=views)
         mus.append(
             np.asarray(
                 feature_expectations_from_batch(

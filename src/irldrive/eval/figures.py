@@ -22,7 +22,7 @@ from irldrive.render.drawing import (
     path_x_range,
     save_figure,
 )
-from irldrive.sim.collision_sight import sight_of, struck_car_views
+from irldrive.sim.collision_sight import StruckCarViews, sight_of, struck_car_views
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch
 
@@ -125,14 +125,16 @@ def collisions_figure(
     params: SimParams,
     path: Path,
     *,
+    views: StruckCarViews | None = None,
     panels: int = 4,
     seconds: float = 10.0,
 ) -> Path | None:
     """The last `seconds` before the first `panels` collisions with a car of a batch, one road each:
     the agent's path (red), the car it struck (thick blue where some sensor saw it, dotted grey
     where no sensor did: `irldrive.sim.collision_sight`), the other car's track (thin), both cars'
-    outlines at the impact. Returns None (and writes nothing) without a collision with a car."""
-    views = struck_car_views(batch, params)
+    outlines at the impact. `views`: the batch's `struck_car_views`, if already computed. Returns None
+    (and writes nothing) without a collision with a car."""
+    views = struck_car_views(batch, params) if views is None else views
     sight = sight_of(views, params.dt)
     n = min(panels, views.episode.shape[0])
     if n == 0:
@@ -170,7 +172,7 @@ def collisions_figure(
         draw_cars(ax, agent_xy[-1:], params, headings=ego[e, t1, 2:3], colour=AGENT_COLOUR)
         draw_paths(ax, [agent_xy], [None], legend=False)
         ax.plot(*agent_xy[-1], "X", color="black", markersize=9, zorder=5)
-        out_of_view = float(np.sum(~seen[alive][: len(seen[alive]) - 1])) * params.dt if alive.any() else 0.0
+        out_of_view = float(np.sum(alive[:-1] & ~seen[:-1])) * params.dt  # the steps before the impact
         ax.set_title(
             f"episode {e}: the car struck was first seen {sight.first_seen[r]:.1f} s before the impact; "
             f"out of every sensor's view for {out_of_view:.1f} s of the last {(t1 - t0) * params.dt:.0f} s",
@@ -187,9 +189,11 @@ def collisions_figure(
     return save_figure(fig, path)
 
 
-def write_collisions_figure(batch: EpisodeBatch, params: SimParams, path: Path) -> Path | None:
+def write_collisions_figure(
+    batch: EpisodeBatch, params: SimParams, path: Path, *, views: StruckCarViews | None = None
+) -> Path | None:
     """`collisions_figure` of a batch at `path`; without a collision with a car, removes a stale one."""
-    written = collisions_figure(batch, params, path)
+    written = collisions_figure(batch, params, path, views=views)
     if written is None:
         Path(path).unlink(missing_ok=True)
     return written

@@ -142,6 +142,7 @@ def write_report(out: Path) -> Path:
             "the agent cuts back in front of a car it has just passed, which the binned features cannot "
             "show (no rear sensors, no memory of the last frames). The expert reads the true state."
         )
+    has_collisions_figure = (run.out / COLLISIONS_FIGURE).exists()
     sight = a.get("collision_sight", {})
     n_car, n_lost = sight.get("car_collisions", 0), sight.get("lost_from_view", 0)
     if n_car:
@@ -151,11 +152,7 @@ def write_report(out: Path) -> Path:
             "13 rays are 15 degrees apart, so a car in the next lane 20-38 m ahead reads on no sensor); in the "
             f"other {n_car - n_lost} the agent had the car in view, but for flickers between rays, and did not "
             "get out of its way."
-            + (
-                f" `{COLLISIONS_FIGURE}` draws the first four."
-                if (run.out / COLLISIONS_FIGURE).exists()
-                else ""
-            )
+            + (f" `{COLLISIONS_FIGURE}` draws the first four." if has_collisions_figure else "")
         )
     if cells.max() > paper.max():
         b, k = np.unravel_index(int(np.argmax(cells)), cells.shape)
@@ -196,7 +193,7 @@ def write_report(out: Path) -> Path:
         "\n## The last 10 s before the first collisions with a car\n\n"
         "Thick blue: the car struck while some sensor saw it; dotted grey: while none did.\n\n"
         f"![collisions]({COLLISIONS_FIGURE})\n"
-        if (run.out / COLLISIONS_FIGURE).exists()
+        if has_collisions_figure
         else ""
     )
     text = f"""# irldrive report: {config.name}

@@ -19,7 +19,7 @@ import numpy as np
 from irldrive.errors import UserError
 from irldrive.rl.network import QNetwork
 from irldrive.sim.collision_kinds import CollisionKinds, batch_collision_kinds
-from irldrive.sim.collision_sight import CollisionSight, collision_sight
+from irldrive.sim.collision_sight import CollisionSight, StruckCarViews, sight_of, struck_car_views
 from irldrive.sim.core import Observation
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch, Policy, rollout_episodes
@@ -62,6 +62,8 @@ class Evaluation(NamedTuple):
     """How long the car struck had been in view before each collision with a car."""
     first_batch: EpisodeBatch
     """The first `batch` episodes as host arrays (for figures)."""
+    first_views: StruckCarViews
+    """`struck_car_views` of first_batch."""
 
     @property
     def collision_rate(self) -> float:
@@ -87,7 +89,7 @@ def evaluate_greedy(
     collisions, lengths = 0, []
     kinds = np.zeros(len(CollisionKinds._fields), np.int64)
     sights: list[CollisionSight] = []
-    first: EpisodeBatch | None = None
+    first: tuple[EpisodeBatch, StruckCarViews] | None = None
     for start in range(0, episodes, batch):
         n = min(batch, episodes - start)
         k_init, k_run = jax.random.split(jax.random.fold_in(key, start))
@@ -95,8 +97,9 @@ def evaluate_greedy(
         collisions += int(np.sum(np.asarray(out.collision)))
         lengths.append(np.asarray(out.length))
         kinds += np.asarray(batch_collision_kinds(out, params))
-        sights.append(collision_sight(out, params))
-        first = jax.device_get(out) if first is None else first
+        views = struck_car_views(out, params)
+        sights.append(sight_of(views, params.dt))
+        first = (jax.device_get(out), views) if first is None else first
     assert first is not None  # episodes >= 1: at least one batch ran
     return Evaluation(
         episodes=episodes,
@@ -104,7 +107,8 @@ def evaluate_greedy(
         mean_length=float(np.concatenate(lengths).mean()),
         kinds=CollisionKinds(*(int(k) for k in kinds)),
         sight=CollisionSight(*(np.concatenate(parts) for parts in zip(*sights, strict=True))),
-        first_batch=first,
+        first_batch=first[0],
+        first_views=first[1],
     )
 
 

@@ -173,11 +173,11 @@ def sight_of(views: StruckCarViews, dt: float) -> CollisionSight:
     # the unbroken stretch in view ending at the collision: the last unseen step of the life before it
     unseen = in_life & ~seen & (steps[None, :] > first[:, None])  # out of view after first seen
     last_gap = np.max(np.where(unseen, steps[None, :], -1), axis=1)
-    run_start = np.maximum(last_gap + 1, start)
+    run_start = np.maximum(last_gap + 1, first)  # first >= start
     rows = np.arange(length.shape[0])
     return CollisionSight(
         first_seen=(length - first) * dt,
-        last_seen=np.where(seen[rows, length], (length - np.maximum(run_start, first)) * dt, 0.0),
+        last_seen=np.where(seen[rows, length], (length - run_start) * dt, 0.0),
         longest_gap=_longest_run(unseen) * dt,
     )
 
