@@ -4,9 +4,15 @@
 travels through `jax.jit` and `lax.scan` carries as it is, with no partitioning.
 
 The input is one-hot per sensor, so the first layer `W1 @ phi + b1` equals `b1` plus the sum of the 13
-columns of W1 picked by the bins. Gathering those columns was tried and measured: on XLA's CPU backend
-the gather (and the scatter-add of its gradient) is 2x slower than the dense matmul over all 208 inputs
-at batch 32-64, so the network multiplies the one-hot features as the paper's architecture reads.
+columns of W1 picked by the bins. Gathering them was tried and measured twice. Gathering columns of
+the (out, in) weight of an `eqx.nn.Linear` (and scatter-adding its gradient) is 2x slower than the
+dense matmul over all 208 inputs at batch 32-64. Storing W1 as (in, out) rows makes the gather-sum
+alone ~2.5x faster than building phi and multiplying (25 vs 65 us at batch 32) and its scatter-add
+gradient ~2x faster than the dense weight gradient, yet the whole compiled update was no faster
+(369 vs 369 us, `benchmarks/learner_speed.py`'s timing, one process): XLA's CPU update is bound by
+a ~2.4 us dispatch per dot (15 in an update) and by Adam's square roots and divisions, not by the
+first layer's multiplies. So the network multiplies the one-hot features, as the paper's
+architecture reads.
 """
 
 from __future__ import annotations
