@@ -31,7 +31,9 @@ class DQNConfig:
     gradient_steps: int = 1
     """Updates per round."""
     batch_size: int = 64
-    """Transitions per minibatch."""
+    """Transitions per minibatch. 256 trained 2.3x slower for a mean of 95.1% of 1,000 hand-made-reward
+    episodes collision-free over seeds 0-19 against 93.6% with 64 (sd 2.4 and 3.9; a difference of
+    1.5 points, standard error 1.0: within the seed spread, so 64 stays; `benchmarks/dqn_seeds.py`)."""
     buffer_size: int = 100_000
     """Capacity of the replay (transitions); the oldest are overwritten."""
     gamma: float = 0.99
