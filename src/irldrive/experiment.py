@@ -17,7 +17,9 @@ The updates use 5-step targets (`dqn.n_step` = 5; plain DQN is 1). Over seeds 0-
 collided in 13.0%, 8.5% and 13.5% of the held-out scenarios (largest Table 1 gaps 0.315, 0.088,
 0.396; XLA on one core, 2026-12-14); eight updates per iteration instead of four gave no clear gain
 (16.5% and 10.5%, gaps 0.158 and 0.397, seeds 0-1). On the hand-made reward the 5-step targets were
-better (see `DQNConfig.n_step`).
+better (see `DQNConfig.n_step`). Minibatches of 256 instead of 64 (2026-12-16, `irl.seed` 1 and 2):
+collisions 6.0% and 12.0% against 13.0% and 24.5%, but largest gaps 0.342 and 0.597 against 0.315
+and 0.119, and each IRL iteration 3-4x slower (past the 3-minute budget), so 64 stays.
 """
 
 from __future__ import annotations
