@@ -22,8 +22,6 @@ import statistics
 import time
 from pathlib import Path
 
-import numpy as np
-
 from irldrive.commands.train import resolve_configs
 from irldrive.config import apply_overrides
 from irldrive.cpu_threads import limit_xla_threads
@@ -98,7 +96,7 @@ def _study(args: argparse.Namespace) -> None:
         "weights": "handmade" if args.weights is None else str(args.weights),
         "eval_episodes": args.eval_episodes,
         "seeds": rows,
-        "mean": float(np.mean(shares)),
+        "mean": statistics.mean(shares),
         "sd": statistics.stdev(shares) if len(shares) > 1 else 0.0,
         "min": min(shares),
         "max": max(shares),

@@ -9,6 +9,7 @@ from rich.console import Console
 from rich.table import Table
 
 from irldrive.eval.evaluate import EVALUATION_FILE, evaluate_run
+from irldrive.sim.collision_sight import LOST_SECONDS
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -33,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
         table.add_column(col)
     table.add_row("collision rate", _f(a["collision_rate"], True), _f(e["collision_rate"], True))
     sight = lambda r: "{lost_from_view}/{car_collisions}".format(**r["collision_sight"])  # noqa: E731
-    table.add_row("car collisions after losing the car >= 1 s", sight(a), sight(e))
+    table.add_row(f"car collisions after losing the car >= {LOST_SECONDS:g} s", sight(a), sight(e))
     table.add_row("lane keeping (within 0.5 m)", _f(a["lane_keeping"], True), _f(e["lane_keeping"], True))
     table.add_row("mean |lane offset| (m)", _f(a["mean_abs_lane_offset"]), _f(e["mean_abs_lane_offset"]))
     table.add_row("RMS lateral jerk (m/s^3)", _f(a["rms_lateral_jerk"]), _f(e["rms_lateral_jerk"]))

@@ -19,7 +19,7 @@ import numpy as np
 
 from irldrive.config import apply_overrides, from_dict, read_toml, to_dict, write_toml
 from irldrive.errors import UserError
-from irldrive.eval.figures import write_collisions_figure
+from irldrive.eval.figures import COLLISIONS_FIGURE, write_collisions_figure
 from irldrive.io import atomic_save_npy, atomic_write_text
 from irldrive.rewards import handmade_weights, load_weights
 from irldrive.rl.config import DQNConfig
@@ -28,7 +28,6 @@ from irldrive.sim.params import SimParams
 CONFIG_FILE = "config.toml"
 WEIGHTS_FILE = "weights.npy"
 CURVE_FILE = "figures/learning_curve.png"
-COLLISIONS_FILE = "figures/collisions.png"
 EVALUATION_FILE = "evaluation.json"
 
 
@@ -160,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
     }
     atomic_write_text(out / EVALUATION_FILE, json.dumps(summary, indent=2) + "\n")
     crashes = write_collisions_figure(
-        evaluation.first_batch, params, out / COLLISIONS_FILE, views=evaluation.first_views
+        evaluation.first_batch, params, out / COLLISIONS_FIGURE, views=evaluation.first_views
     )
     print(f"trained in {result.seconds:.1f} s")
     print(f"greedy policy: {evaluation.summary()}")

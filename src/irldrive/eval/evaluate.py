@@ -17,7 +17,7 @@ import jax
 import numpy as np
 
 from irldrive.data.feature_expectations import feature_expectations_from_batch
-from irldrive.eval.figures import write_collisions_figure
+from irldrive.eval.figures import COLLISIONS_FIGURE, write_collisions_figure
 from irldrive.eval.metrics import collision_rate, lane_keeping, lateral_jerk
 from irldrive.eval.table1 import gap_table, paper_table1, table1_cells, table1_csv, table1_markdown
 from irldrive.experiment import ExperimentConfig, load_experiment
@@ -32,8 +32,6 @@ from irldrive.sim.scenarios import random_scenarios
 from irldrive.sim.state import SimState
 
 EVALUATION_FILE = "evaluation.json"
-COLLISIONS_FIGURE = "figures/collisions.png"
-"""The last seconds before the final policy's first collisions with a car (none: no file)."""
 
 
 @dataclasses.dataclass(frozen=True)

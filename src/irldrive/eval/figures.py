@@ -26,6 +26,10 @@ from irldrive.sim.collision_sight import StruckCarViews, sight_of, struck_car_vi
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch
 
+COLLISIONS_FIGURE = "figures/collisions.png"
+"""Where `irldrive train` and `irldrive evaluate` put `collisions_figure`, relative to the run directory
+(no file when the policy struck no car)."""
+
 # One colour per sensor, as the paper's colour-code guide (tab10 order).
 SENSOR_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2")
 

@@ -11,8 +11,8 @@ import numpy as np
 import tomli_w
 
 from irldrive.errors import UserError
-from irldrive.eval.evaluate import COLLISIONS_FIGURE, EVALUATION_FILE, RunData, load_run
-from irldrive.eval.figures import margin_figure, scenario_paths_figure, weights_figure
+from irldrive.eval.evaluate import EVALUATION_FILE, RunData, load_run
+from irldrive.eval.figures import COLLISIONS_FIGURE, margin_figure, scenario_paths_figure, weights_figure
 from irldrive.eval.table1 import paper_table1, table1_markdown
 from irldrive.experiment import experiment_to_dict
 from irldrive.experts.scripted import scripted_policy
@@ -20,6 +20,7 @@ from irldrive.io import atomic_write_text
 from irldrive.irl.loop import final_choice, iteration_dir, load_iteration_network
 from irldrive.render.drawing import new_figure, save_figure
 from irldrive.rl.policy import rollout_greedy
+from irldrive.sim.collision_sight import LOST_SECONDS
 from irldrive.sim.rollout import EpisodeBatch, rollout_episodes
 from irldrive.sim.scenarios import SCENARIO_DESCRIPTIONS, SCENARIO_NAMES, fixed_scenario, stack_states
 
@@ -148,8 +149,9 @@ def write_report(out: Path) -> Path:
     if n_car:
         differ.append(
             f"Of the agent's {n_car} collisions with a car, {n_lost} came after the car struck had been out of "
-            "every sensor's view for 1 s or more since it was first seen (`irldrive.sim.collision_sight`; the "
-            "13 rays are 15 degrees apart, so a car in the next lane 20-38 m ahead reads on no sensor); in the "
+            f"every sensor's view for {LOST_SECONDS:g} s or more since it was first seen "
+            "(`irldrive.sim.collision_sight`; the 13 rays are 15 degrees apart, so a car in the next lane "
+            "20-38 m ahead reads on no sensor); in the "
             f"other {n_car - n_lost} the agent had the car in view, but for flickers between rays, and did not "
             "get out of its way."
             + (f" `{COLLISIONS_FIGURE}` draws the first four." if has_collisions_figure else "")
