@@ -10,7 +10,7 @@ dense matmul over all 208 inputs at batch 32-64. Storing W1 as (in, out) rows ma
 alone ~2.5x faster than building phi and multiplying (25 vs 65 us at batch 32) and its scatter-add
 gradient ~2x faster than the dense weight gradient, yet the whole compiled update was no faster
 (369 vs 369 us, `benchmarks/learner_speed.py`'s timing, one process): XLA's CPU update is bound by
-a ~2.4 us dispatch per dot (15 in an update) and by Adam's square roots and divisions, not by the
+a ~2.4 us dispatch per dot (11 dots and 4 YNNPACK reductions in an update) and by Adam's square roots and divisions, not by the
 first layer's multiplies. So the network multiplies the one-hot features, as the paper's
 architecture reads.
 """
