@@ -84,14 +84,21 @@ def test_network_shape_and_flops_match_the_paper():
     )
 
 
-def test_one_hot_first_layer_is_the_sum_of_thirteen_weight_columns():
-    """The identity the network's docstring relies on: W1 @ phi(bins) + b1 = b1 + sum_k W1[:, 16k + b_k]."""
+def test_gathered_first_layer_equals_the_dense_one_hot_product():
+    """The identity q_values_from_bins relies on: phi(bins) @ W1 + b1 = b1 + sum_k W1[16k + b_k], checked
+    against a plain NumPy matmul of the one-hot features, and through the whole network."""
     q = _net(hidden=(16, 16))
     bins = jax.random.randint(jax.random.key(3), (6, 13), 0, 16)
-    w1, b1 = q.layers[0].weight, q.layers[0].bias
-    dense = features_from_bins(bins, 16) @ w1.T + b1
-    gathered = w1.T[jnp.arange(13) * 16 + bins].sum(axis=1) + b1
-    np.testing.assert_allclose(dense, gathered, rtol=1e-5, atol=1e-6)
+    w1, b1 = np.asarray(q.layers[0].weight), np.asarray(q.layers[0].bias)
+    assert w1.shape == (208, 16)
+    one_hot = np.zeros((6, 208), np.float32)
+    for i, row in enumerate(np.asarray(bins)):
+        one_hot[i, np.arange(13) * 16 + row] = 1.0
+    gathered = q.layers[0].from_active(jnp.arange(13) * 16 + bins)
+    np.testing.assert_allclose(gathered, one_hot @ w1 + b1, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        q.q_values_from_bins(bins), q.q_values(features_from_bins(bins, 16)), rtol=1e-5, atol=1e-6
+    )
 
 
 def _batch(key, n=32):

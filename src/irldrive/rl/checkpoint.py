@@ -25,8 +25,8 @@ from irldrive.rl.network import QNetwork, init_q_network
 from irldrive.rl.state import N_ACTIONS, TrainState, init_train_state
 from irldrive.sim.params import SimParams
 
-FORMAT = "irldrive-dqn-checkpoint-2"  # 2: the replay stores `done` (n-step targets)
-NETWORK_FORMAT = "irldrive-q-network-1"
+FORMAT = "irldrive-dqn-checkpoint-3"  # 2: the replay stores `done` (n-step targets); 3: W1 as (in, out) rows
+NETWORK_FORMAT = "irldrive-q-network-2"  # 2: W1 as (in, out) rows (FeatureLayer)
 
 
 def _leaves(tree: Any) -> list[np.ndarray]:
