@@ -66,6 +66,15 @@ class DQNConfig:
     """A collision state is absorbing: the episode stops, but its reward w·phi(s_T) counts for ever
     after (TD target r / (1 - gamma); mu adds gamma^(T+1) phi(s_T)). False: nothing after a collision
     (TD target r, mu stops at s_T). See irldrive.data.feature_expectations."""
+    prioritized_replay: bool = False
+    """Draw minibatch rows with probability proportional to (|TD error| + priority_eps)^priority_alpha
+    and weigh their loss by importance weights (Schaul et al. 2016; `irldrive.rl.priority`)."""
+    priority_alpha: float = 0.6
+    """How strongly priorities skew the draw (0: uniform)."""
+    priority_beta_start: float = 0.4
+    """Exponent of the importance weights at the session's start; it rises linearly to 1 at its end."""
+    priority_eps: float = 0.01
+    """Added to |TD error| so that no drawable row has priority 0."""
     epsilon_start: float = 1.0
     """Exploration rate at the start of a session."""
     epsilon_end: float = 0.02
@@ -132,7 +141,13 @@ class DQNConfig:
                 raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
         if not (_is_float(self.exploration_fraction) and 0.0 <= self.exploration_fraction <= 1.0):
             raise ValueError(f"exploration_fraction must lie in [0, 1], got {self.exploration_fraction!r}")
-        for name in ("double_dqn", "absorbing_collisions"):
+        if not (_is_float(self.priority_alpha) and 0.0 <= self.priority_alpha <= 1.0):
+            raise ValueError(f"priority_alpha must lie in [0, 1], got {self.priority_alpha!r}")
+        if not (_is_float(self.priority_beta_start) and 0.0 <= self.priority_beta_start <= 1.0):
+            raise ValueError(f"priority_beta_start must lie in [0, 1], got {self.priority_beta_start!r}")
+        if not (_is_float(self.priority_eps) and self.priority_eps > 0):
+            raise ValueError(f"priority_eps must be a positive number, got {self.priority_eps!r}")
+        for name in ("double_dqn", "absorbing_collisions", "prioritized_replay"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
 

@@ -93,19 +93,26 @@ def n_step_return(rewards: jax.Array, done: jax.Array, gamma: float) -> NStepRet
 
 
 class LossInfo(NamedTuple):
-    """Diagnostics of one update (scalars)."""
+    """Diagnostics of one update."""
 
     loss: jax.Array
-    """Mean Huber loss of the minibatch."""
+    """() Mean (importance-weighted) Huber loss of the minibatch."""
     q_mean: jax.Array
-    """Mean Q(s, a) of the minibatch."""
+    """() Mean Q(s, a) of the minibatch."""
+    td_error: jax.Array
+    """(B,) y - Q(s, a) of each transition (the new priorities of a prioritised replay)."""
 
 
 def dqn_loss(
-    online: QNetwork, target: QNetwork, batch: Batch, weights: jax.Array, config: DQNConfig
+    online: QNetwork,
+    target: QNetwork,
+    batch: Batch,
+    weights: jax.Array,
+    config: DQNConfig,
+    importance: jax.Array | None = None,
 ) -> tuple[jax.Array, LossInfo]:
     """Mean Huber loss between Q_online(s, a) and the (constant) TD target of each transition
-    (n-step when the batch holds n following states)."""
+    (n-step when the batch holds n following states), each weighed by `importance` (B,) if given."""
     discount: jax.Array | None = None
     last_reward: jax.Array | None = None
     if batch.next_bins.ndim == 2:  # one step
@@ -133,8 +140,9 @@ def dqn_loss(
         )
     )
     q = jnp.take_along_axis(online.q_values_from_bins(batch.bins), batch.actions[:, None], axis=-1)[:, 0]
-    loss = jnp.mean(optax.huber_loss(q, y, delta=config.huber_delta))
-    return loss, LossInfo(loss=loss, q_mean=jnp.mean(q))
+    per_row = optax.huber_loss(q, y, delta=config.huber_delta)
+    loss = jnp.mean(per_row if importance is None else importance * per_row)
+    return loss, LossInfo(loss=loss, q_mean=jnp.mean(q), td_error=y - q)
 
 
 class AdamState(NamedTuple):
@@ -197,9 +205,11 @@ def update_step(
     batch: Batch,
     weights: jax.Array,
     config: DQNConfig,
+    importance: jax.Array | None = None,
 ) -> tuple[QNetwork, AdamState, LossInfo]:
-    """One gradient step on one minibatch; returns the new online network and optimizer state."""
-    grads, info = jax.grad(dqn_loss, has_aux=True)(online, target, batch, weights, config)
+    """One gradient step on one minibatch (each row's loss weighed by `importance` (B,) if given);
+    returns the new online network and optimizer state."""
+    grads, info = jax.grad(dqn_loss, has_aux=True)(online, target, batch, weights, config, importance)
     online, opt_state = clipped_adam_step(online, grads, opt_state, config)
     return online, opt_state, info
 

@@ -27,7 +27,13 @@ import jax.numpy as jnp
 
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.learner import linear_reward, update_step, update_target
-from irldrive.rl.replay import replay_add, replay_sample
+from irldrive.rl.priority import (
+    importance_weights,
+    priorities_after_add,
+    priorities_after_update,
+    sample_prioritized,
+)
+from irldrive.rl.replay import batch_at, replay_add, replay_sample
 from irldrive.rl.state import N_ACTIONS, TrainState
 from irldrive.sim.core import step_autoreset
 from irldrive.sim.params import SimParams
@@ -88,28 +94,52 @@ def vector_step(
         done=out.terminated | out.truncated,
     )
 
+    priorities = state.priorities
+    if config.prioritized_replay:
+        priorities = priorities_after_add(
+            priorities,
+            position=state.replay.position,
+            size=state.replay.size,
+            added=n,
+            span=(config.n_step - 1) * n,
+            capacity=config.buffer_size,
+        )
+    # importance exponent: beta_start at the session's start, 1 at its end
+    beta = config.priority_beta_start + (1.0 - config.priority_beta_start) * jnp.clip(
+        state.step.astype(jnp.float32) / jnp.maximum(budget.astype(jnp.float32), 1.0), 0.0, 1.0
+    )
+
     ret = state.episode_return + linear_reward(weights, out.bins, params.n_bins)
     length = state.episode_length + 1
     done = out.terminated | out.truncated
 
     def one_update(j, carry):
-        online, target, opt_state, n_updates, loss_sum, q_sum = carry
-        batch = replay_sample(
-            replay, jax.random.fold_in(k_update, j), config.batch_size, n_step=config.n_step, stride=n
-        )
-        online, opt_state, info = update_step(online, target, opt_state, batch, weights, config)
+        online, target, opt_state, priorities, n_updates, loss_sum, q_sum = carry
+        key = jax.random.fold_in(k_update, j)
+        if config.prioritized_replay:
+            rows, probabilities = sample_prioritized(priorities, key, config.batch_size)
+            batch = batch_at(replay, rows, n_step=config.n_step, stride=n)
+            importance = importance_weights(probabilities, beta)
+        else:
+            batch = replay_sample(replay, key, config.batch_size, n_step=config.n_step, stride=n)
+            importance = None
+        online, opt_state, info = update_step(online, target, opt_state, batch, weights, config, importance)
+        if config.prioritized_replay:
+            priorities = priorities_after_update(
+                priorities, rows, info.td_error, alpha=config.priority_alpha, eps=config.priority_eps
+            )
         n_updates = n_updates + 1
         target = jax.lax.cond(
             n_updates % config.target_update_interval == 0,
             lambda: update_target(online, target, config.tau),
             lambda: target,
         )
-        return online, target, opt_state, n_updates, loss_sum + info.loss, q_sum + info.q_mean
+        return online, target, opt_state, priorities, n_updates, loss_sum + info.loss, q_sum + info.q_mean
 
     learn = (replay.size >= config.learning_starts) & (state.step % config.train_frequency == 0)
     zero = jnp.float32(0.0)
-    carry = (state.online, state.target, state.opt_state, state.n_updates, zero, zero)
-    online, target, opt_state, n_updates, loss_sum, q_sum = jax.lax.cond(
+    carry = (state.online, state.target, state.opt_state, priorities, state.n_updates, zero, zero)
+    online, target, opt_state, priorities, n_updates, loss_sum, q_sum = jax.lax.cond(
         learn,
         lambda c: jax.lax.fori_loop(0, config.gradient_steps, one_update, c),
         lambda c: c,
@@ -120,6 +150,7 @@ def vector_step(
         target=target,
         opt_state=opt_state,
         replay=replay,
+        priorities=priorities,
         env=env,
         obs_bins=next_obs.bins,
         episode_return=jnp.where(done, 0.0, ret),

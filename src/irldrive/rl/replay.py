@@ -103,23 +103,31 @@ def replay_sample(
     next transitions when `stride` is the number of roads per vector step); t is drawn among the
     stored rows whose n_step - 1 successors are stored too (size must exceed (n_step - 1) * stride).
     """
-    if n_step == 1:
-        idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(replay.size, 1))
-        return Batch(
-            bins=replay.bins[idx].astype(jnp.int32),
-            actions=replay.actions[idx].astype(jnp.int32),
-            next_bins=replay.next_bins[idx].astype(jnp.int32),
-            terminated=replay.terminated[idx],
-        )
     capacity = replay.actions.shape[0]
     span = (n_step - 1) * stride
     age = jax.random.randint(key, (batch_size,), 0, jnp.maximum(replay.size - span, 1))
+    if n_step == 1:
+        return batch_at(replay, age)
     first = (replay.position - replay.size + age) % capacity  # age 0 = the oldest stored row
-    rows = (first[:, None] + stride * jnp.arange(n_step)[None, :]) % capacity  # (B, n)
+    return batch_at(replay, first, n_step=n_step, stride=stride)
+
+
+def batch_at(replay: Replay, rows: jax.Array, *, n_step: int = 1, stride: int = 1) -> Batch:
+    """The transitions of the given rows (B,) int32, each with its n_step - 1 successors (rows
+    t + k * stride) when n_step > 1; the rows must be drawable (see `replay_sample`)."""
+    if n_step == 1:
+        return Batch(
+            bins=replay.bins[rows].astype(jnp.int32),
+            actions=replay.actions[rows].astype(jnp.int32),
+            next_bins=replay.next_bins[rows].astype(jnp.int32),
+            terminated=replay.terminated[rows],
+        )
+    capacity = replay.actions.shape[0]
+    following = (rows[:, None] + stride * jnp.arange(n_step)[None, :]) % capacity  # (B, n)
     return Batch(
-        bins=replay.bins[first].astype(jnp.int32),
-        actions=replay.actions[first].astype(jnp.int32),
-        next_bins=replay.next_bins[rows].astype(jnp.int32),
-        terminated=replay.terminated[rows],
-        done=replay.done[rows],
+        bins=replay.bins[rows].astype(jnp.int32),
+        actions=replay.actions[rows].astype(jnp.int32),
+        next_bins=replay.next_bins[following].astype(jnp.int32),
+        terminated=replay.terminated[following],
+        done=replay.done[following],
     )

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.learner import AdamState, adam_init
 from irldrive.rl.network import QNetwork, init_q_network
+from irldrive.rl.priority import Priorities, priorities_init
 from irldrive.rl.replay import Replay, replay_init
 from irldrive.sim.core import observe, reset
 from irldrive.sim.params import SimParams
@@ -29,6 +30,8 @@ class TrainState(NamedTuple):
     """Adam's moments and step count."""
     replay: Replay
     """The experience replay."""
+    priorities: Priorities
+    """The replay rows' priorities (kept, and used, only with `prioritized_replay`; else all zero)."""
     env: SimState
     """The n_envs roads, batched along axis 0."""
     obs_bins: jax.Array
@@ -65,6 +68,7 @@ def init_train_state(
         target=jax.tree.map(jnp.copy, online),  # distinct buffers: the loop donates the state
         opt_state=adam_init(online),
         replay=replay_init(config.buffer_size, params.n_sensors),
+        priorities=priorities_init(config.buffer_size),
         env=env,
         obs_bins=obs.bins,
         episode_return=jnp.zeros(config.n_envs, jnp.float32),
