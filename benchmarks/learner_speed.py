@@ -128,9 +128,12 @@ def irldrive_speed(
         train_frequency=1,
         gradient_steps=round(gradient_steps),
         learning_starts=1_000,
-        n_step=1,  # SB3's DQN has 1-step targets and hard target copies: compare the same algorithm
-        target_update_interval=250,
+        n_step=1,  # SB3's DQN has 1-step targets, hard target copies, a uniform replay and
+        target_update_interval=250,  # a Huber loss of delta 1: compare the same algorithm
         tau=1.0,
+        prioritized_replay=False,
+        huber_delta=1.0,
+        validation_episodes=0,  # SB3 keeps its last network too
         total_steps=steps,
         chunk_steps=min(steps, 20_000),
     )

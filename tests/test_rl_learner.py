@@ -1,5 +1,6 @@
 """The DQN's maths: the reward w·phi(s'), the TD target, the network's forward pass and one update."""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -130,6 +131,35 @@ def test_loss_is_the_huber_loss_of_the_td_error_and_an_update_reduces_it():
     assert dqn_loss(online, target, batch, w, cfg)[0] < 0.5 * loss
 
 
+def test_advantage_learning_lowers_each_target_by_alpha_times_its_gap_under_the_target_network():
+    """A target network whose Q is [1, 3, 2] in every state: the gaps of actions 0, 1, 2 are 2, 0, 1, so
+    with alpha = 0.5 the (collision) targets r drop by 1, 0 and 0.5; the importance weights scale each
+    row's Huber loss."""
+    cfg = DQNConfig(hidden=(8, 8), gamma=0.9, n_step=1, huber_delta=1.0, advantage_learning=0.5)
+    net = _net(0)
+    last = net.layers[-1]
+    target = eqx.tree_at(
+        lambda n: (n.layers[-1].weight, n.layers[-1].bias), net, (0 * last.weight, jnp.array([1.0, 3.0, 2.0]))
+    )
+    batch = _batch(jax.random.key(2), n=6)._replace(
+        actions=jnp.array([0, 1, 2, 0, 1, 2]), terminated=jnp.ones(6, bool)
+    )
+    w = jnp.linspace(-1, 1, 208)
+    r = linear_reward(w, batch.next_bins, 16)
+    q = net.q_values_from_bins(batch.bins)[jnp.arange(6), batch.actions]
+    _, info = dqn_loss(net, target, batch, w, cfg)
+    np.testing.assert_allclose(
+        info.td_error, r - jnp.array([1.0, 0.0, 0.5, 1.0, 0.0, 0.5]) - q, rtol=1e-5, atol=1e-6
+    )
+    plain = dqn_loss(net, target, batch, w, DQNConfig(hidden=(8, 8), gamma=0.9, n_step=1))[1]
+    np.testing.assert_allclose(plain.td_error, r - q, rtol=1e-5, atol=1e-6)
+    importance = jnp.array([1.0, 0.5, 0.25, 1.0, 0.0, 2.0])
+    weighted, _ = dqn_loss(net, target, batch, w, cfg, importance)
+    err = jnp.abs(info.td_error)
+    huber = jnp.where(err <= 1.0, 0.5 * err**2, err - 0.5)
+    np.testing.assert_allclose(weighted, jnp.mean(importance * huber), rtol=1e-5)
+
+
 @pytest.mark.parametrize("max_grad_norm", [1e3, 0.05])  # never clips / always clips
 def test_clipped_adam_is_optax_clip_by_global_norm_then_adam(max_grad_norm):
     cfg = DQNConfig(hidden=(8, 8), learning_rate=3e-3, max_grad_norm=max_grad_norm, adam_eps=1e-6)
@@ -167,6 +197,8 @@ def test_loss_gradient_does_not_flow_into_the_target():
         ("double_dqn", "yes"),
         ("absorbing_collisions", 1),
         ("n_step", 0),
+        ("advantage_learning", 1.0),
+        ("priority_beta_start", -0.1),
     ],
 )
 def test_config_rejects_bad_values(field, value):

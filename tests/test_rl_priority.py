@@ -32,7 +32,11 @@ _sample = jax.jit(sample_prioritized, static_argnums=2)
 def _priorities(values: np.ndarray) -> Priorities:
     padded = np.zeros(-(-len(values) // BLOCK) * BLOCK, np.float32)
     padded[: len(values)] = values
-    return Priorities(values=jnp.asarray(padded), max_value=jnp.float32(values.max()))
+    return Priorities(
+        values=jnp.asarray(padded),
+        block_sums=jnp.asarray(padded.reshape(-1, BLOCK).sum(axis=1)),
+        max_value=jnp.float32(values.max()),
+    )
 
 
 def test_draw_frequencies_follow_the_priorities():
@@ -94,6 +98,9 @@ def test_drawable_rows_are_those_the_uniform_draw_allows(capacity, n_envs, n_ste
         position, size = (position + n_envs) % capacity, min(size + n_envs, capacity)
         drawable = set(np.flatnonzero(np.asarray(p.values) > 0).tolist())
         assert drawable == _drawable_by_uniform_rule(position, size, span, capacity)
+        np.testing.assert_allclose(
+            p.block_sums, np.asarray(p.values).reshape(-1, BLOCK).sum(axis=1), rtol=1e-6
+        )
 
 
 def test_importance_weights_and_the_priority_update():
@@ -106,6 +113,7 @@ def test_importance_weights_and_the_priority_update():
     np.testing.assert_allclose(np.asarray(p.values)[[2, 7]], [3.01**0.6, 0.51**0.6], rtol=1e-6)
     assert float(p.max_value) == pytest.approx(3.01**0.6)
     assert np.count_nonzero(np.asarray(p.values)) == 2
+    np.testing.assert_allclose(p.block_sums, [3.01**0.6 + 0.51**0.6], rtol=1e-6)
 
 
 PARAMS = SimParams()
@@ -122,6 +130,10 @@ def test_prioritized_session_is_deterministic_and_resumes_exactly(tmp_path):
     ):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     values = np.asarray(whole.state.priorities.values)
+    # the block sums kept beside the priorities are those of the priorities
+    np.testing.assert_allclose(
+        whole.state.priorities.block_sums, values.reshape(-1, BLOCK).sum(axis=1), rtol=1e-5
+    )
     # every drawable row has a priority, and rows drawn have taken their TD error's
     assert np.count_nonzero(values) == int(whole.state.replay.size) - (cfg.n_step - 1) * cfg.n_envs
     assert len(np.unique(values[values > 0])) > 100

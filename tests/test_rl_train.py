@@ -185,3 +185,37 @@ def test_tensorboard_event_files_hold_the_metrics(tmp_path):
         and b"dqn/episode_return" not in events[0].read_bytes()
     )
     assert read_metrics(tmp_path / "metrics.jsonl")[0]["loss"] == 0.5
+
+
+def test_the_session_result_is_the_validation_best_chunk_network():
+    """Every chunk after the exploration decay is scored by the greedy return on the validation roads;
+    the result is the network of the highest score, training goes on from the last one, and with
+    validation off the result is the last network."""
+    from irldrive.rl.policy import mean_greedy_return
+
+    cfg = dataclasses.replace(SMALL, total_steps=1600, validation_episodes=20)
+    result = train(cfg, W, PARAMS)
+    scores = [r["validation_return"] for r in result.metrics]
+    # 4 chunks of 50 vector steps; epsilon has decayed at step 0.3 x 200 = 60, after the first chunk
+    assert scores[0] is None and all(s is not None for s in scores[1:])
+    scored = scores[1:]
+    assert float(result.state.best_score) == pytest.approx(max(scored), rel=1e-6)
+    again = mean_greedy_return(result.q_network, W, PARAMS, episodes=20, seed=cfg.validation_seed)
+    assert again == pytest.approx(max(scored), rel=1e-6)
+    if scores[-1] < max(scored):
+        assert not np.array_equal(
+            np.asarray(result.q_network.layers[-1].weight), np.asarray(result.state.online.layers[-1].weight)
+        )
+    off = train(dataclasses.replace(cfg, validation_episodes=0), W, PARAMS)
+    assert all(r["validation_return"] is None for r in off.metrics)
+    assert off.q_network is off.state.online
+
+
+def test_validation_starts_once_epsilon_has_decayed():
+    cfg = dataclasses.replace(SMALL, exploration_fraction=0.3, validation_episodes=10)
+    assert [cfg.validates_at(s, 100) for s in (10, 29, 30, 60, 100)] == [False, False, True, True, True]
+    assert cfg.validates_at(100, 100) and not dataclasses.replace(cfg, validation_episodes=0).validates_at(
+        100, 100
+    )
+    with pytest.raises(ValueError, match="validation_episodes"):
+        dataclasses.replace(cfg, validation_episodes=-1)

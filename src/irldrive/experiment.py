@@ -39,7 +39,12 @@ IRL_DQN = DQNConfig(gradient_steps=4, n_step=5, target_update_interval=250, tau=
 DQNConfig's Polyak default (better for `irldrive train` on the hand-made reward) measured on the paper
 run, seeds 0/1: collisions 10.5/9.0%, largest Table 1 gaps 0.403/0.132, against 13.0/8.5% and
 0.315/0.088 with hard copies: no clear gain, and every IRL and benchmark figure of the README is
-measured with hard copies."""
+measured with hard copies. The rest are DQNConfig's defaults: prioritised replay, Huber delta 10 and
+the validation-best chunk network as each iteration's policy. On the paper run over seeds 0-4
+(`--set dqn.seed=S --set irl.seed=S`, a 2-core AMD EPYC, 2026-12-17) the final agent collided in
+7.0/13.5/12.0/10.0/4.5% (largest Table 1 gaps 0.584/0.235/0.174/0.144/0.153), against
+12/26/40/12/12% (0.132/0.271/0.411/0.623/0.233) with the earlier uniform replay, Huber delta 1 and
+last network."""
 
 
 def _positive_int(value: object) -> bool:

@@ -75,8 +75,10 @@ class ExpertSelection:
 
 
 EXPERT_DQN = DQNConfig(total_steps=2_000_000, n_step=1, target_update_interval=250, tau=1.0)
-"""Each session: 2M env steps (62.5k updates); with the default three seeds, 6M steps in all. Plain
-DQN (1-step targets, a hard target copy every 250 updates), as the experts of the README's figures."""
+"""Each session: 2M env steps (62.5k updates); with the default three seeds, 6M steps in all. 1-step
+targets and a hard target copy every 250 updates; the rest as DQNConfig's defaults (prioritised replay,
+Huber delta 10, the validation-best network of the session). The README's benchmark figures were
+measured with the earlier defaults (uniform replay, Huber delta 1, the last network)."""
 
 EXPERT_SELECTION = ExpertSelection()
 

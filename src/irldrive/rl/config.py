@@ -31,9 +31,9 @@ class DQNConfig:
     gradient_steps: int = 1
     """Updates per round."""
     batch_size: int = 64
-    """Transitions per minibatch. 256 trained 2.3x slower for a mean of 95.1% of 1,000 hand-made-reward
-    episodes collision-free over seeds 0-19 against 93.6% with 64 (sd 2.4 and 3.9; a difference of
-    1.5 points, standard error 1.0: within the seed spread, so 64 stays; `benchmarks/dqn_seeds.py`)."""
+    """Transitions per minibatch. With the earlier defaults (uniform draw, Huber delta 1; a 2.0 GHz Xeon)
+    256 trained 2.3x slower for a mean of 95.1% of 1,000 hand-made-reward episodes collision-free over
+    seeds 0-19 against 93.6% with 64 (sd 2.4 and 3.9: within the seed spread, so 64 stays)."""
     buffer_size: int = 100_000
     """Capacity of the replay (transitions); the oldest are overwritten."""
     gamma: float = 0.99
@@ -44,15 +44,17 @@ class DQNConfig:
     """Adam epsilon."""
     max_grad_norm: float = 10.0
     """Gradients are clipped to this global L2 norm."""
-    huber_delta: float = 1.0
-    """The Huber loss is quadratic within this TD error and linear beyond."""
+    huber_delta: float = 10.0
+    """The Huber loss is quadratic within this TD error and linear beyond. 10 rather than DQN's usual 1:
+    the hand-made reward's values reach ~80, so a collision's TD error is tens of units, and with 1 its
+    gradient was clipped like any other error above 1 (see `prioritized_replay` for the measurement)."""
     target_update_interval: int = 1
     """Updates between two target-network updates."""
     tau: float = 0.005
     """Target update: target <- tau * online + (1 - tau) * target (1 = a hard copy). Default: Polyak
-    averaging after every update; on the hand-made reward at the default budget 96.4/97.5/95.8% of
-    1,000 episodes collision-free over seeds 0-2, against 94.8/95.0/93.1% with a hard copy every 250
-    updates (a copy every 1,000: 85.4% at seed 0). The IRL step and the ground-truth experts keep hard
+    averaging after every update; on the hand-made reward at the default budget (uniform draw, Huber
+    delta 1, on a 2.0 GHz Xeon) 96.4/97.5/95.8% of 1,000 episodes collision-free over seeds 0-2,
+    against 94.8/95.0/93.1% with a hard copy every 250 updates (a copy every 1,000: 85.4% at seed 0). The IRL step and the ground-truth experts keep hard
     copies (`irldrive.experiment`, `irldrive.groundtruth.experts`)."""
     double_dqn: bool = False
     """Double DQN: the online network picks the next action, the target network values it."""
@@ -66,9 +68,21 @@ class DQNConfig:
     """A collision state is absorbing: the episode stops, but its reward w·phi(s_T) counts for ever
     after (TD target r / (1 - gamma); mu adds gamma^(T+1) phi(s_T)). False: nothing after a collision
     (TD target r, mu stops at s_T). See irldrive.data.feature_expectations."""
-    prioritized_replay: bool = False
+    advantage_learning: float = 0.0
+    """Advantage learning's alpha (Bellemare et al. 2016): each TD target is lowered by alpha (max_b
+    Q_target(s, b) - Q_target(s, a)), which keeps the greedy action's value clear of the others'
+    (0: plain Q-learning). Costs one more forward pass of the target network per update. With 0.9
+    (uniform draw, Huber delta 1) seeds 0-9 of the hand-made reward gave a mean of 92.8% of episodes
+    collision-free, against 89.8% without and 95.2% with prioritised replay instead: not a default."""
+    prioritized_replay: bool = True
     """Draw minibatch rows with probability proportional to (|TD error| + priority_eps)^priority_alpha
-    and weigh their loss by importance weights (Schaul et al. 2016; `irldrive.rl.priority`)."""
+    and weigh their loss by importance weights (Schaul et al. 2016; `irldrive.rl.priority`), so the
+    few transitions before a collision are replayed more often than the many of free driving.
+    On the hand-made reward at the default budget over training seeds 0-19 (`benchmarks/dqn_seeds.py`,
+    1,000 episodes each, a 2-core AMD EPYC, 2026-12-17), with `huber_delta` 10: a mean of 94.1% of
+    episodes collision-free (median 96.5%, 80.4-97.3%), against 89.2% (median 91.9%, 59.2-97.7%) with
+    the uniform draw and delta 1, the earlier defaults; the draw alone (delta 1) 95.2%, delta 10 alone
+    95.2% (seeds 0-9). It costs the training loop about 20% (`irldrive.rl.priority`)."""
     priority_alpha: float = 0.6
     """How strongly priorities skew the draw (0: uniform)."""
     priority_beta_start: float = 0.4
@@ -81,6 +95,15 @@ class DQNConfig:
     """Exploration rate after the decay."""
     exploration_fraction: float = 0.3
     """Fraction of the session over which epsilon decays linearly."""
+    validation_episodes: int = 200
+    """Greedy episodes on seeded validation roads after every chunk that ends once epsilon has decayed;
+    the network of the highest mean return under w is the session's result (`TrainResult.q_network`,
+    `q_network.npz`), while training continues from the last one. 0: the result is the last network.
+    On the hand-made reward at the default budget (seeds 0-9, 1,000 test episodes each) the last
+    network drove 91.7% of the episodes without a collision on average (80.4-97.3%), the
+    validation-best 96.7% (93.7-98.5%): DQN's greedy policy swings from chunk to chunk."""
+    validation_seed: int = 777
+    """Seed of the validation roads (the test roads of `irldrive train`/`evaluate` use other seeds)."""
     seed: int = 0
     """Seed of the network's initial weights, the roads and the exploration."""
     chunk_steps: int = 16_000
@@ -108,6 +131,10 @@ class DQNConfig:
             value = getattr(self, name)
             if not (_is_int(value) and value >= 1):
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if not (_is_int(self.validation_episodes) and self.validation_episodes >= 0):
+            raise ValueError(f"validation_episodes must be an integer >= 0, got {self.validation_episodes!r}")
+        if not _is_int(self.validation_seed):
+            raise ValueError(f"validation_seed must be an integer, got {self.validation_seed!r}")
         if not (_is_int(self.learning_starts) and self.learning_starts >= 0):
             raise ValueError(f"learning_starts must be an integer >= 0, got {self.learning_starts!r}")
         if not _is_int(self.seed):
@@ -141,6 +168,8 @@ class DQNConfig:
                 raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
         if not (_is_float(self.exploration_fraction) and 0.0 <= self.exploration_fraction <= 1.0):
             raise ValueError(f"exploration_fraction must lie in [0, 1], got {self.exploration_fraction!r}")
+        if not (_is_float(self.advantage_learning) and 0.0 <= self.advantage_learning < 1.0):
+            raise ValueError(f"advantage_learning must lie in [0, 1), got {self.advantage_learning!r}")
         if not (_is_float(self.priority_alpha) and 0.0 <= self.priority_alpha <= 1.0):
             raise ValueError(f"priority_alpha must lie in [0, 1], got {self.priority_alpha!r}")
         if not (_is_float(self.priority_beta_start) and 0.0 <= self.priority_beta_start <= 1.0):
@@ -160,6 +189,13 @@ class DQNConfig:
         """Chunks of a session of `total_steps` env steps (default: the configured budget)."""
         steps = self.total_steps if total_steps is None else total_steps
         return max(1, math.ceil(steps / (self.chunk_iterations * self.n_envs)))
+
+    def validates_at(self, step: int, budget: int) -> bool:
+        """Whether the chunk ending at vector step `step` of a `budget`-step session is validated: once
+        epsilon has reached epsilon_end (and always the last chunk), if validation_episodes > 0."""
+        if self.validation_episodes == 0:
+            return False
+        return step >= budget or step >= self.exploration_fraction * budget
 
     def session_iterations(self, total_steps: int | None = None) -> int:
         """Vector steps of a session: the budget rounded up to whole chunks."""

@@ -139,6 +139,12 @@ def dqn_loss(
             last_reward=last_reward,
         )
     )
+    if config.advantage_learning > 0.0:
+        # Bellemare et al. 2016: lower the target of an action by alpha times its advantage gap under the
+        # target network, which widens the gap between the best action and the others
+        q_s = jax.lax.stop_gradient(target.q_values_from_bins(batch.bins))
+        gap = jnp.max(q_s, axis=-1) - jnp.take_along_axis(q_s, batch.actions[:, None], axis=-1)[:, 0]
+        y = y - config.advantage_learning * gap
     q = jnp.take_along_axis(online.q_values_from_bins(batch.bins), batch.actions[:, None], axis=-1)[:, 0]
     per_row = optax.huber_loss(q, y, delta=config.huber_delta)
     loss = jnp.mean(per_row if importance is None else importance * per_row)

@@ -158,6 +158,8 @@ def vector_step(
         key=state.key,
         step=state.step + 1,
         n_updates=n_updates,
+        best_online=state.best_online,  # chosen between chunks, by the session
+        best_score=state.best_score,
     )
     metrics = ChunkMetrics(
         episodes=jnp.sum(done).astype(jnp.int32),
@@ -175,7 +177,9 @@ def vector_step(
 def _compile_key(config: DQNConfig) -> DQNConfig:
     """The config with the fields that do not enter the compiled code normalised, so that sessions that
     differ only in seed, budget or checkpointing share one compilation."""
-    return dataclasses.replace(config, seed=0, total_steps=1, checkpoint_every=1)
+    return dataclasses.replace(
+        config, seed=0, total_steps=1, checkpoint_every=1, validation_episodes=0, validation_seed=0
+    )
 
 
 ChunkFn = Callable[[TrainState, jax.Array, jax.Array], tuple[TrainState, ChunkMetrics]]

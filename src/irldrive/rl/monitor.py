@@ -97,7 +97,9 @@ def read_metrics(path: Path) -> list[dict[str, Any]]:
 def plot_learning_curve(
     records: list[dict[str, Any]], path: Path, *, title: str = "DQN learning curve"
 ) -> None:
-    """PNG of the mean episode return and the collision rate per chunk against env steps."""
+    """PNG of the mean episode return and the collision rate per chunk against env steps, with the
+    greedy policy's validation return of the chunks that were validated (the best one ringed: the
+    session's result)."""
     import io
 
     import matplotlib
@@ -110,7 +112,28 @@ def plot_learning_curve(
     rows = [r for r in records if r.get("episode_return") is not None]
     steps = [r["env_steps"] for r in rows]
     fig, (ax_r, ax_c) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
-    ax_r.plot(steps, [r["episode_return"] for r in rows], color="tab:blue")
+    ax_r.plot(steps, [r["episode_return"] for r in rows], color="tab:blue", label="training episodes")
+    validated = [r for r in records if r.get("validation_return") is not None]
+    if validated:
+        ax_r.plot(
+            [r["env_steps"] for r in validated],
+            [r["validation_return"] for r in validated],
+            color="tab:green",
+            marker=".",
+            label="greedy, validation roads",
+        )
+        # ties: the later chunk, as the session keeps it
+        best = max(reversed(validated), key=lambda r: r["validation_return"])
+        ax_r.scatter(
+            [best["env_steps"]],
+            [best["validation_return"]],
+            s=120,
+            facecolors="none",
+            edgecolors="black",
+            label="the session's result",
+            zorder=3,
+        )
+        ax_r.legend(loc="lower right")
     ax_r.set_ylabel("mean episode return\n(sum of w·phi)")
     ax_r.grid(alpha=0.3)
     ax_c.plot(steps, [r["collision_rate"] for r in rows], color="tab:red", label="collision rate")

@@ -24,6 +24,7 @@ from irldrive.sim.core import Observation
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch, Policy, rollout_episodes
 from irldrive.sim.scenarios import random_scenarios
+from irldrive.sim.sensors import feature_index
 from irldrive.sim.state import SimState
 
 Q_NETWORK_FILE = "q_network.npz"
@@ -45,6 +46,26 @@ def greedy_policy(q: QNetwork) -> Policy:
 def rollout_greedy(q: QNetwork, key: jax.Array, initial: SimState, params: SimParams) -> EpisodeBatch:
     """`rollout_episodes(greedy_policy(q), key, initial, params)`, compiled once for every q."""
     return rollout_episodes(greedy_policy(q), key, initial, params)
+
+
+@partial(jax.jit, static_argnames=("params", "episodes"))
+def _greedy_returns(
+    q: QNetwork, weights: jax.Array, key: jax.Array, params: SimParams, episodes: int
+) -> jax.Array:
+    """(episodes,) undiscounted returns sum_{t>=1} w·phi(s_t) of greedy episodes on random roads."""
+    k_init, k_run = jax.random.split(key)
+    out = rollout_greedy(q, k_run, random_scenarios(k_init, episodes, params), params)
+    rewards = jnp.take(weights, feature_index(out.bins[:, 1:], params.n_bins)).sum(axis=-1)  # (E, T)
+    return jnp.sum(jnp.where(out.valid[:, 1:], rewards, 0.0), axis=1)
+
+
+def mean_greedy_return(
+    q: QNetwork, weights: jax.Array, params: SimParams, *, episodes: int, seed: int
+) -> float:
+    """Mean undiscounted return under r = w·phi(s') of the greedy policy on `episodes` random roads of
+    `seed`: what a session compares its chunk networks by (`DQNConfig.validation_episodes`). A
+    collision ends an episode, so it forfeits the rest of the episode's reward."""
+    return float(jnp.mean(_greedy_returns(q, weights, jax.random.key(seed), params, episodes)))
 
 
 class Evaluation(NamedTuple):

@@ -11,8 +11,12 @@ A row becomes drawable when the n - 1 rows of the same road that follow it are s
 `replay_sample`'s rule), and stops being drawable when it is overwritten. The draw is stratified (one
 uniform in each of B equal slices of the total) and two-level: the priorities are kept as blocks of
 `BLOCK` rows; a draw finds its block from the cumulative block sums, then its row from the cumulative
-sum inside that block, so a minibatch costs O(N / BLOCK + B * BLOCK) instead of a cumulative sum over
-all N rows (100,000 rows: about 100 us against 460 us, measured on one core).
+sum inside that block. The block sums are kept beside the priorities and recomputed (not updated by
+differences, which would drift) for the blocks a change touches, so a minibatch costs
+O(N / BLOCK + B * BLOCK) instead of a cumulative sum over all N rows. Measured on one core for 100,000
+rows and B = 64: a draw 38 us with blocks of 64 rows (40 us with 128, 69 us with 256), against 460 us
+for a cumulative sum over all rows; the whole session's vector step (one update) about 20% slower
+than with the uniform draw.
 """
 
 from __future__ import annotations
@@ -22,8 +26,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-BLOCK = 256
-"""Rows per block of the two-level draw."""
+BLOCK = 64
+"""Rows per block of the two-level draw (the fastest of 64, 128 and 256 here)."""
 
 
 class Priorities(NamedTuple):
@@ -32,6 +36,8 @@ class Priorities(NamedTuple):
     values: jax.Array
     """(ceil(N / BLOCK) * BLOCK,) float32: (|delta| + eps)^alpha of row i (the exponent already applied);
     0 for rows that cannot be drawn (empty, successors not stored yet, padding)."""
+    block_sums: jax.Array
+    """(ceil(N / BLOCK),) float32: the sum of each block of BLOCK rows of `values`."""
     max_value: jax.Array
     """() float32: the largest priority given so far; what a newly drawable row gets."""
 
@@ -39,7 +45,18 @@ class Priorities(NamedTuple):
 def priorities_init(capacity: int) -> Priorities:
     """No row drawable yet; the first rows get priority 1."""
     blocks = -(-capacity // BLOCK)
-    return Priorities(values=jnp.zeros((blocks * BLOCK,), jnp.float32), max_value=jnp.float32(1.0))
+    return Priorities(
+        values=jnp.zeros((blocks * BLOCK,), jnp.float32),
+        block_sums=jnp.zeros((blocks,), jnp.float32),
+        max_value=jnp.float32(1.0),
+    )
+
+
+def _with_values(priorities: Priorities, values: jax.Array, rows: jax.Array) -> Priorities:
+    """`values` replaced, with the block sums of the blocks holding `rows` (the rows changed) recomputed."""
+    touched = rows // BLOCK
+    sums = values.reshape(-1, BLOCK)[touched].sum(axis=1)
+    return priorities._replace(values=values, block_sums=priorities.block_sums.at[touched].set(sums))
 
 
 def priorities_after_add(
@@ -53,12 +70,12 @@ def priorities_after_add(
     k = jnp.arange(added, dtype=jnp.int32)
     written = (position + k) % capacity
     if span == 0:
-        return priorities._replace(values=priorities.values.at[written].set(priorities.max_value))
+        return _with_values(priorities, priorities.values.at[written].set(priorities.max_value), written)
     values = priorities.values.at[written].set(0.0)
     ready_rows = (position + k - span) % capacity
     stored = size + k >= span  # the replay held the row `span - k` behind position
     values = values.at[ready_rows].set(jnp.where(stored, priorities.max_value, values[ready_rows]))
-    return priorities._replace(values=values)
+    return _with_values(priorities, values, jnp.concatenate([written, ready_rows]))
 
 
 def sample_prioritized(
@@ -69,18 +86,20 @@ def sample_prioritized(
     Returns (rows (B,) int32, probabilities (B,) float32 = p_row / sum p). At least one row must be
     drawable; a row of priority 0 is never drawn."""
     blocks = priorities.values.reshape(-1, BLOCK)
-    block_sums = blocks.sum(axis=1)
-    cum_blocks = jnp.cumsum(block_sums)
+    block_sums = priorities.block_sums
+    cum_blocks = _cumsum(block_sums, axis=0)
     total = cum_blocks[-1]
     u = (jnp.arange(batch_size, dtype=jnp.float32) + jax.random.uniform(key, (batch_size,))) / batch_size
     target = u * total
     # the first block whose cumulative sum exceeds the target has a positive sum; round-off at the top
     # end (target == total) is sent to the last block that has one
     last_block = jnp.max(jnp.where(block_sums > 0, jnp.arange(block_sums.shape[0]), 0))
-    block = jnp.minimum(jnp.searchsorted(cum_blocks, target, side="right"), last_block)
+    block = jnp.minimum(jnp.searchsorted(cum_blocks, target, side="right", method="compare_all"), last_block)
     within = target - (cum_blocks[block] - block_sums[block])
     in_block = blocks[block]  # (B, BLOCK)
-    offset = jax.vmap(lambda c, x: jnp.searchsorted(c, x, side="right"))(jnp.cumsum(in_block, axis=1), within)
+    offset = jax.vmap(lambda c, x: jnp.searchsorted(c, x, side="right", method="compare_all"))(
+        _cumsum(in_block, axis=1), within
+    )
     # likewise inside the block: never past its last drawable row
     last_row = jnp.max(jnp.where(in_block > 0, jnp.arange(BLOCK)[None, :], 0), axis=1)
     offset = jnp.where(
@@ -90,6 +109,12 @@ def sample_prioritized(
     )
     rows = (block * BLOCK + offset).astype(jnp.int32)
     return rows, priorities.values[rows] / total
+
+
+def _cumsum(x: jax.Array, *, axis: int) -> jax.Array:
+    """Cumulative sum by a parallel prefix scan: XLA's CPU backend lowers `jnp.cumsum` to a reduce-window
+    that does O(n^2) additions (measured: the draw took 160 us with it)."""
+    return jax.lax.associative_scan(jnp.add, x, axis=axis)
 
 
 def importance_weights(probabilities: jax.Array, beta: jax.Array) -> jax.Array:
@@ -102,7 +127,5 @@ def priorities_after_update(
 ) -> Priorities:
     """Give the rows of a minibatch their new priority (|delta| + eps)^alpha."""
     new = (jnp.abs(td_error) + eps) ** alpha
-    return Priorities(
-        values=priorities.values.at[rows].set(new),
-        max_value=jnp.maximum(priorities.max_value, jnp.max(new)),
-    )
+    updated = _with_values(priorities, priorities.values.at[rows].set(new), rows)
+    return updated._replace(max_value=jnp.maximum(priorities.max_value, jnp.max(new)))

@@ -39,7 +39,7 @@ from irldrive.rl.config import DQNConfig
 from irldrive.rl.loop import chunk_function
 from irldrive.rl.monitor import MetricsLog, chunk_record
 from irldrive.rl.network import QNetwork
-from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE, Q_NETWORK_FILE
+from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE, Q_NETWORK_FILE, mean_greedy_return
 from irldrive.rl.state import TrainState, continue_session, init_train_state
 from irldrive.sim.params import SimParams
 
@@ -57,8 +57,9 @@ class TrainResult:
 
     @property
     def q_network(self) -> QNetwork:
-        """The trained online network."""
-        return self.state.online
+        """The session's result: the validation-best online network (`DQNConfig.validation_episodes`),
+        or the last one when no chunk was validated."""
+        return self.state.best_online if bool(np.isfinite(self.state.best_score)) else self.state.online
 
 
 def _check_network(q: QNetwork, config: DQNConfig, params: SimParams, what: str) -> None:
@@ -163,16 +164,18 @@ def train(
             t0 = time.perf_counter()
             new_state, m = chunk(state, w, budget_arr)
             jax.block_until_ready(new_state)
-            state = new_state
+            seconds = time.perf_counter() - t0
+            state, validation = _validate(new_state, w, config, params, budget)
             n_chunks += 1
             record = chunk_record(
                 m,
                 env_steps=int(state.step) * config.n_envs,
                 updates=int(state.n_updates),
                 chunk_env_steps=per_chunk * config.n_envs,
-                seconds=time.perf_counter() - t0,
+                seconds=seconds,
                 wall=time.perf_counter() - start,
             )
+            record["validation_return"] = validation
             if int(state.step) >= budget or n_chunks % config.checkpoint_every == 0:
                 checkpoint(state)
             records.append(record)
@@ -188,9 +191,26 @@ def train(
         log.close()
         if bar is not None:
             bar.stop()
+    result = TrainResult(state=state, metrics=records, seconds=time.perf_counter() - start)
     if out is not None:
-        save_q_network(out / Q_NETWORK_FILE, state.online, config=config, params=params)
-    return TrainResult(state=state, metrics=records, seconds=time.perf_counter() - start)
+        save_q_network(out / Q_NETWORK_FILE, result.q_network, config=config, params=params)
+    return result
+
+
+def _validate(
+    state: TrainState, w: jax.Array, config: DQNConfig, params: SimParams, budget: int
+) -> tuple[TrainState, float | None]:
+    """After a chunk: if it is validated (`DQNConfig.validates_at`), the greedy policy's mean return on
+    the validation roads, and the state with the online network kept as the best if it beats the best
+    so far (ties keep the later one). Returns (state, the return or None)."""
+    if not config.validates_at(int(state.step), budget):
+        return state, None
+    score = mean_greedy_return(
+        state.online, w, params, episodes=config.validation_episodes, seed=config.validation_seed
+    )
+    if score >= float(state.best_score):
+        state = state._replace(best_online=state.online, best_score=jnp.float32(score))
+    return state, score
 
 
 class _Bar:

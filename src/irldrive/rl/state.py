@@ -46,6 +46,10 @@ class TrainState(NamedTuple):
     """() int32: vector steps done in this session."""
     n_updates: jax.Array
     """() int32: gradient updates done in this session."""
+    best_online: QNetwork
+    """The online network of this session's best validation return so far (the session's result)."""
+    best_score: jax.Array
+    """() float32: that validation return; -inf until a chunk was validated in this session."""
 
 
 def init_train_state(
@@ -76,11 +80,19 @@ def init_train_state(
         key=k_run,
         step=jnp.int32(0),
         n_updates=jnp.int32(0),
+        best_online=jax.tree.map(jnp.copy, online),
+        best_score=jnp.float32(-jnp.inf),
     )
 
 
 def continue_session(state: TrainState) -> TrainState:
     """The warm start of a new session (a new IRL iteration "updates the DQN"): keep the networks,
     optimizer, replay and roads; restart the session's counters (so epsilon decays again and the budget
-    counts afresh) with a new key drawn from the old one."""
-    return state._replace(key=jax.random.split(state.key)[0], step=jnp.int32(0), n_updates=jnp.int32(0))
+    counts afresh) with a new key drawn from the old one; the validation-best network starts afresh."""
+    return state._replace(
+        key=jax.random.split(state.key)[0],
+        step=jnp.int32(0),
+        n_updates=jnp.int32(0),
+        best_online=state.online,  # a new reward: earlier validation returns do not compare
+        best_score=jnp.float32(-jnp.inf),
+    )
