@@ -82,7 +82,7 @@ class DQNConfig:
     1,000 episodes each, a 2-core AMD EPYC, 2026-12-17), with `huber_delta` 10: a mean of 94.1% of
     episodes collision-free (median 96.5%, 80.4-97.3%), against 89.2% (median 91.9%, 59.2-97.7%) with
     the uniform draw and delta 1, the earlier defaults; the draw alone (delta 1) 95.2%, delta 10 alone
-    95.2% (seeds 0-9). It costs the training loop about 20% (`irldrive.rl.priority`)."""
+    95.2% (seeds 0-9). It makes a vector step of the loop about 17% slower (`irldrive.rl.priority`)."""
     priority_alpha: float = 0.6
     """How strongly priorities skew the draw (0: uniform)."""
     priority_beta_start: float = 0.4

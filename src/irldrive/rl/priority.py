@@ -15,8 +15,8 @@ sum inside that block. The block sums are kept beside the priorities and recompu
 differences, which would drift) for the blocks a change touches, so a minibatch costs
 O(N / BLOCK + B * BLOCK) instead of a cumulative sum over all N rows. Measured on one core for 100,000
 rows and B = 64: a draw 38 us with blocks of 64 rows (40 us with 128, 69 us with 256), against 460 us
-for a cumulative sum over all rows; the whole session's vector step (one update) about 20% slower
-than with the uniform draw.
+for a cumulative sum over all rows; a vector step of the session (16 roads, one update) 583 us against
+495 us with the uniform draw (+17%).
 """
 
 from __future__ import annotations
