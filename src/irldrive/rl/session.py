@@ -3,8 +3,11 @@
 A *session* is `config.total_steps` env steps (rounded up to whole chunks of `config.chunk_steps`):
 `total_steps / n_envs` vector steps, and an update round every `train_frequency` of them. Python runs
 the compiled chunk (see `irldrive.rl.loop`) once per chunk and, between chunks, streams the metrics,
-advances the progress bar and writes the checkpoint. The reward weights are an array argument of the
-compiled chunk, so the IRL loop's repeated calls (new w, same config) compile nothing new.
+advances the progress bar and writes the checkpoint. Once epsilon has decayed it also scores each
+chunk's greedy policy on seeded validation roads (the mean return under w) and keeps the best
+network as the session's result (`TrainResult.q_network`; `DQNConfig.validation_episodes`), while
+training continues from the last one. The reward weights are an array argument of the compiled
+chunk, so the IRL loop's repeated calls (new w, same config) compile nothing new.
 
 For the IRL loop: `train(config, w, params, init=previous.state)` continues the previous learner (its
 networks, optimizer, replay and roads; the replay's transitions are relabelled with the new w, since
