@@ -98,6 +98,7 @@ def vector_step(
     )
 
     priorities = state.priorities
+    beta = jnp.float32(1.0)
     if config.prioritized_replay:
         priorities = priorities_after_add(
             priorities,
@@ -107,10 +108,10 @@ def vector_step(
             span=(config.n_step - 1) * n,
             capacity=config.buffer_size,
         )
-    # importance exponent: beta_start at the session's start, 1 at its end
-    beta = config.priority_beta_start + (1.0 - config.priority_beta_start) * jnp.clip(
-        state.step.astype(jnp.float32) / jnp.maximum(budget.astype(jnp.float32), 1.0), 0.0, 1.0
-    )
+        # importance exponent: beta_start at the session's start, 1 at its end
+        beta = config.priority_beta_start + (1.0 - config.priority_beta_start) * jnp.clip(
+            state.step.astype(jnp.float32) / jnp.maximum(budget.astype(jnp.float32), 1.0), 0.0, 1.0
+        )
 
     ret = state.episode_return + linear_reward(weights, out.bins, params.n_bins)
     length = state.episode_length + 1

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from irldrive.errors import UserError
+from irldrive.rl.learner import linear_reward
 from irldrive.rl.network import QNetwork
 from irldrive.sim.collision_kinds import CollisionKinds, batch_collision_kinds
 from irldrive.sim.collision_sight import CollisionSight, StruckCarViews, sight_of, struck_car_views
@@ -24,7 +25,6 @@ from irldrive.sim.core import Observation
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch, Policy, rollout_episodes
 from irldrive.sim.scenarios import random_scenarios
-from irldrive.sim.sensors import feature_index
 from irldrive.sim.state import SimState
 
 Q_NETWORK_FILE = "q_network.npz"
@@ -55,7 +55,7 @@ def _greedy_returns(
     """(episodes,) undiscounted returns sum_{t>=1} w·phi(s_t) of greedy episodes on random roads."""
     k_init, k_run = jax.random.split(key)
     out = rollout_greedy(q, k_run, random_scenarios(k_init, episodes, params), params)
-    rewards = jnp.take(weights, feature_index(out.bins[:, 1:], params.n_bins)).sum(axis=-1)  # (E, T)
+    rewards = linear_reward(weights, out.bins[:, 1:], params.n_bins)  # (E, T)
     return jnp.sum(jnp.where(out.valid[:, 1:], rewards, 0.0), axis=1)
 
 

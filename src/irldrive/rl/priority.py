@@ -12,7 +12,10 @@ A row becomes drawable when the n - 1 rows of the same road that follow it are s
 uniform in each of B equal slices of the total) and two-level: the priorities are kept as blocks of
 `BLOCK` rows; a draw finds its block from the cumulative block sums, then its row from the cumulative
 sum inside that block. The block sums are kept beside the priorities and recomputed (not updated by
-differences, which would drift) for the blocks a change touches, so a minibatch costs
+differences, which would drift) for the blocks a change touches. (Summing all blocks afresh at every
+draw measured as fast, 39-41 us either way, and would be simpler, but it sums in another order and
+so changes every trained network; it waits for a session that re-measures the README's figures.)
+A minibatch costs
 O(N / BLOCK + B * BLOCK) instead of a cumulative sum over all N rows. Measured on one core for 100,000
 rows and B = 64: a draw 38 us with blocks of 64 rows (40 us with 128, 69 us with 256), against 460 us
 for a cumulative sum over all rows; a vector step of the session (16 roads, one update) 583 us against
