@@ -109,9 +109,45 @@ def train_bc(
     if not (learning_rate > 0 and math.isfinite(learning_rate)):
         raise ValueError(f"learning_rate must be a positive number, got {learning_rate!r}")
     bins, actions = state_action_pairs(trajectories)
+    if bins.shape[0] == 0:
+        raise UserError("the demonstrations hold no (state, action) pair to clone")
+    return fit_classifier(
+        bins,
+        actions,
+        params,
+        updates=math.ceil(epochs * bins.shape[0] / min(batch_size, bins.shape[0])),
+        seed=seed,
+        hidden=hidden,
+        batch_size=batch_size,
+        learning_rate=learning_rate,
+    )
+
+
+def fit_classifier(
+    bins: np.ndarray,
+    actions: np.ndarray,
+    params: SimParams,
+    *,
+    updates: int,
+    seed: int,
+    hidden: tuple[int, ...] = (160, 160),
+    batch_size: int = 256,
+    learning_rate: float = 1e-3,
+) -> QNetwork:
+    """A freshly initialised QNetwork fitted to (state, action) pairs: bins (M, n_sensors) int,
+    actions (M,) int in {0, 1, 2}. `updates` Adam steps (rounded up to whole calls of STEPS_PER_CALL)
+    on minibatches of min(batch_size, M) pairs drawn uniformly with replacement; `seed` draws the
+    initial weights and the minibatches. ValueError on empty or mismatched input."""
+    if bins.ndim != 2 or bins.shape[1] != params.n_sensors or actions.shape != bins.shape[:1]:
+        raise ValueError(
+            f"expected bins (M, {params.n_sensors}) and actions (M,), got {bins.shape} and {actions.shape}"
+        )
+    for name, value in (("updates", updates), ("batch_size", batch_size)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
     m = bins.shape[0]
     if m == 0:
-        raise UserError("the demonstrations hold no (state, action) pair to clone")
+        raise ValueError("no (state, action) pair to fit")
     padded = max(1024, 1 << (m - 1).bit_length())
     bins_p = np.zeros((padded, params.n_sensors), np.int32)
     bins_p[:m] = bins
@@ -125,7 +161,7 @@ def train_bc(
     optimizer = _optimizer(learning_rate)
     opt_state = optimizer.init(net)  # type: ignore[arg-type]
     batch = min(batch_size, m)
-    n_calls = max(1, math.ceil(epochs * m / batch / STEPS_PER_CALL))
+    n_calls = max(1, math.ceil(updates / STEPS_PER_CALL))
     bins_j, actions_j, n_rows = jnp.asarray(bins_p), jnp.asarray(actions_p), jnp.int32(m)
     for i in range(n_calls):
         net, opt_state, _ = _train_steps(
