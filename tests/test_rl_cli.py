@@ -53,6 +53,7 @@ def test_train_writes_the_run_and_resume_of_a_finished_run_changes_nothing(tmp_p
     evaluation = json.loads((out / "evaluation.json").read_text())
     assert evaluation["episodes"] == 20 and 0.0 <= evaluation["collision_rate"] <= 1.0
     assert sum(evaluation["collision_kinds"].values()) == evaluation["collisions"]
+    assert 0.0 <= evaluation["lane_keeping"]["share_within"] <= 1.0 and evaluation["rms_lateral_jerk"] >= 0.0
     kinds, sight = evaluation["collision_kinds"], evaluation["collision_sight"]
     # a collision touching a wall and a car counts as a wall in the kinds, as a car in the sight
     assert kinds["car_ahead"] + kinds["car_beside"] + kinds["car_unseen"] <= sight["car_collisions"]

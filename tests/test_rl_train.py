@@ -219,3 +219,19 @@ def test_validation_starts_once_epsilon_has_decayed():
     )
     with pytest.raises(ValueError, match="validation_episodes"):
         dataclasses.replace(cfg, validation_episodes=-1)
+
+
+def test_greedy_evaluation_pools_lane_keeping_and_jerk_over_its_batches():
+    from irldrive.eval.metrics import lane_keeping, lateral_jerk
+    from irldrive.rl.policy import rollout_greedy
+
+    net = init_q_network(jax.random.key(5), n_features=208, n_actions=3, hidden=(16,), n_bins=16)
+    ev = evaluate_greedy(net, PARAMS, episodes=6, seed=1, batch=3)
+    outs = []
+    for start in (0, 3):
+        k_init, k_run = jax.random.split(jax.random.fold_in(jax.random.key(1), start))
+        outs.append(jax.device_get(rollout_greedy(net, k_run, random_scenarios(k_init, 3, PARAMS), PARAMS)))
+    cat = lambda f: np.concatenate([getattr(o, f) for o in outs])  # noqa: E731
+    assert ev.lane_keeping == lane_keeping(cat("lane"), cat("lateral_offset"), cat("valid"))
+    jerk = lateral_jerk(cat("ego")[..., 2], cat("valid"), speed=PARAMS.speed, dt=PARAMS.dt)
+    assert ev.jerk == jerk or (np.isnan(ev.jerk.rms) and np.isnan(jerk.rms))

@@ -154,6 +154,8 @@ def run(args: argparse.Namespace) -> int:
         "mean_length": evaluation.mean_length,
         "collision_kinds": evaluation.kinds._asdict(),
         "collision_sight": evaluation.sight.summary(),
+        "lane_keeping": evaluation.lane_keeping._asdict(),
+        "rms_lateral_jerk": evaluation.jerk.rms,
         "seed": args.eval_seed,
         "train_seconds": result.seconds,
     }

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from irldrive.errors import UserError
+from irldrive.eval.metrics import Jerk, LaneKeeping, lane_keeping, lateral_jerk
 from irldrive.rl.learner import linear_reward
 from irldrive.rl.network import QNetwork
 from irldrive.sim.collision_kinds import CollisionKinds, batch_collision_kinds
@@ -81,6 +82,10 @@ class Evaluation(NamedTuple):
     """What the collisions were with (they sum to `collisions`)."""
     sight: CollisionSight
     """How long the car struck had been in view before each collision with a car."""
+    lane_keeping: LaneKeeping
+    """Lane keeping over all episodes (`irldrive.eval.metrics.lane_keeping`)."""
+    jerk: Jerk
+    """Lateral jerk over all episodes (m/s^3; `irldrive.eval.metrics.lateral_jerk`)."""
     first_batch: EpisodeBatch
     """The first `batch` episodes as host arrays (for figures)."""
     first_views: StruckCarViews
@@ -96,7 +101,11 @@ class Evaluation(NamedTuple):
             f"{self.episodes - self.collisions}/{self.episodes} episodes without a collision "
             f"({100 * (1 - self.collision_rate):.1f}%), mean length {self.mean_length:.1f} steps; "
             f"collisions with a wall {k.wall}, a car ahead {k.car_ahead}, beside {k.car_beside}, "
-            f"unseen behind {k.car_unseen}" + (f"; {self.sight.describe()}" if self.sight.collisions else "")
+            f"unseen behind {k.car_unseen}"
+            + (f"; {self.sight.describe()}" if self.sight.collisions else "")
+            + f"; {100 * self.lane_keeping.share_within:.1f}% of the time within 0.5 m of a lane centre "
+            f"outside lane changes, {self.lane_keeping.lane_changes_per_episode:.1f} lane changes per "
+            f"episode, RMS lateral jerk {self.jerk.rms:.0f} m/s^3"
         )
 
 
@@ -110,6 +119,7 @@ def evaluate_greedy(
     collisions, lengths = 0, []
     kinds = np.zeros(len(CollisionKinds._fields), np.int64)
     sights: list[CollisionSight] = []
+    tracks: list[tuple[np.ndarray, ...]] = []  # (lane, lateral offset, heading, valid) per batch
     first: tuple[EpisodeBatch, StruckCarViews] | None = None
     for start in range(0, episodes, batch):
         n = min(batch, episodes - start)
@@ -120,14 +130,18 @@ def evaluate_greedy(
         kinds += np.asarray(batch_collision_kinds(out, params))
         views = struck_car_views(out, params)
         sights.append(sight_of(views, params.dt))
+        tracks.append(jax.device_get((out.lane, out.lateral_offset, out.ego[..., 2], out.valid)))
         first = (jax.device_get(out), views) if first is None else first
     assert first is not None  # episodes >= 1: at least one batch ran
+    lane, offset, heading, valid = (np.concatenate(parts) for parts in zip(*tracks, strict=True))
     return Evaluation(
         episodes=episodes,
         collisions=collisions,
         mean_length=float(np.concatenate(lengths).mean()),
         kinds=CollisionKinds(*(int(k) for k in kinds)),
         sight=CollisionSight(*(np.concatenate(parts) for parts in zip(*sights, strict=True))),
+        lane_keeping=lane_keeping(lane, offset, valid),
+        jerk=lateral_jerk(heading, valid, speed=params.speed, dt=params.dt),
         first_batch=first[0],
         first_views=first[1],
     )
