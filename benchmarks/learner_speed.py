@@ -134,6 +134,7 @@ def irldrive_speed(
         prioritized_replay=False,
         huber_delta=1.0,
         validation_episodes=0,  # SB3 keeps its last network too
+        dense_training_traffic=False,  # SB3 trains on the Gymnasium env's own traffic
         total_steps=steps,
         chunk_steps=min(steps, 20_000),
     )

@@ -235,3 +235,18 @@ def test_greedy_evaluation_pools_lane_keeping_and_jerk_over_its_batches():
     assert ev.lane_keeping == lane_keeping(cat("lane"), cat("lateral_offset"), cat("valid"))
     jerk = lateral_jerk(cat("ego")[..., 2], cat("valid"), speed=PARAMS.speed, dt=PARAMS.dt)
     assert ev.jerk == jerk or (np.isnan(ev.jerk.rms) and np.isnan(jerk.rms))
+
+
+def test_dense_training_traffic_fills_the_training_roads_only():
+    """With dense_training_traffic the learner's roads hold a car in every slot at reset and respawn."""
+    sparse = SimParams(spawn_probability=0.3)
+    cfg = dataclasses.replace(SMALL, dense_training_traffic=True)
+    assert cfg.training_params(sparse) == dataclasses.replace(sparse, spawn_probability=1.0)
+    assert SMALL.training_params(sparse) is sparse
+    dense_run = train(cfg, W, sparse)
+    plain_run = train(SMALL, W, sparse)
+    # passed cars leave their slot until they respawn ahead, so not every slot is full at every step
+    assert float(np.mean(np.asarray(dense_run.state.env.car_active))) > 0.6
+    assert float(np.mean(np.asarray(plain_run.state.env.car_active))) < 0.5
+    with pytest.raises(ValueError, match="dense_training_traffic"):
+        dataclasses.replace(SMALL, dense_training_traffic=1)

@@ -20,30 +20,41 @@ from irldrive.config import read_toml
 from irldrive.errors import UserError
 from irldrive.sim.params import SimParams
 
+NEAR_AHEAD = 7.2
+"""Obstacles nearer than this (m) ahead, or on the sensors 15 degrees off ahead, cost the most."""
+
 
 def handmade_weights(params: SimParams) -> np.ndarray:
     """A hand-made reward that drives safely: stay in a lane, keep away from cars and walls.
 
     - ahead (sensor 0): the farther the free road, the better (0 at bin 0 rising to 1 at the last bin),
-      and the two nearest bins (an obstacle under 4.8 m ahead) cost -1;
-    - the diagonal sensors within 45 degrees of ahead: an obstacle in the nearest bin (under 2.4 m)
-      costs -1 (the steeper ones read the wall under 2.4 m from a lane centre, so they carry no such
-      penalty: it would push the car off the outer lanes);
-    - centring: +0.5 at the bin that each sensor within 30 degrees of ahead reads on an empty road
-      from a lane centre at heading 0 (the 2.4 m side bins cannot tell y = 6 from y = 7);
+      and the bins wholly nearer than NEAR_AHEAD (7.2 m: the three nearest) cost -1;
+    - the sensors 15 degrees off ahead: the bins wholly nearer than NEAR_AHEAD cost -1 too (from a
+      lane centre they read an outer lane's wall at 7.7 m, so these charge drifting or heading towards
+      a wall, and, turning into the next lane, a car close ahead in it);
+    - the other sensors within 45 degrees of ahead: an obstacle in the nearest bin (under 2.4 m) costs -1
+      (the steeper ones read the wall under 2.4 m from a lane centre, so they carry no such penalty:
+      it would push the car off the outer lanes);
     - the side sensors (90 degrees): readings in the bins of a lane centre's distances to the walls
       (2, 6, 10 m with the default road) earn +0.3, the bins of lane boundaries cost -0.3.
-    Returns (n_features,) float32 with unit L2 norm.
+    Every lane centre of an empty road earns the same. Returns (n_features,) float32 with unit L2 norm.
+
+    Until 2026-12-17 the sensors within 30 degrees of ahead also earned +0.5 at the bin they read from
+    a lane centre at heading 0 (a centring bonus), and only the two nearest bins ahead cost -1. A car
+    in the next lane hides that wall reading, so an outer lane earned it more often than the middle
+    one, and the DQN learned to pass two lanes over; without it, and with the wider near band, the
+    DQN's collision-free share over training seeds 0-19 rose from 96.9% to 98.1% (README).
     """
     w = np.zeros((params.n_sensors, params.n_bins), np.float64)
     angles = np.asarray(params.sensor_angles_deg)
     ahead = int(np.argmin(np.abs(angles)))
+    n_near = max(1, int(NEAR_AHEAD // params.bin_width))  # bins wholly nearer than NEAR_AHEAD
 
     def bin_of(d: float) -> int:
         return min(int(d // params.bin_width), params.n_bins - 1)
 
     w[ahead] = np.linspace(0.0, 1.0, params.n_bins)
-    w[ahead, :2] = -1.0
+    w[ahead, :n_near] = -1.0
     centres = [params.lane_centre(lane) for lane in range(params.n_lanes)]
     for k, a in enumerate(angles):
         if k == ahead:
@@ -55,13 +66,10 @@ def handmade_weights(params: SimParams) -> np.ndarray:
             for d in bounds:
                 w[k, bin_of(d)] -= 0.3
             continue
-        if abs(a) <= 45.0:
+        if abs(abs(a) - 15.0) < 1e-6:
+            w[k, :n_near] = -1.0
+        elif abs(a) <= 45.0:
             w[k, 0] = -1.0
-        if abs(a) <= 30.0:
-            s = np.sin(np.radians(abs(a)))
-            for y in centres:
-                wall = (params.road_width - y) if a > 0 else y  # the wall this sensor looks at
-                w[k, bin_of(min(wall / s, params.sensor_range))] += 0.5
     flat = w.reshape(-1)
     return (flat / np.linalg.norm(flat)).astype(np.float32)
 

@@ -123,6 +123,7 @@ def train(
     on_chunk: called with each chunk's metrics record (after its checkpoint, if any).
     """
     params = SimParams() if params is None else params
+    train_params = config.training_params(params)
     w = jnp.asarray(check_weights(np.asarray(weights), params, source="reward weights"))
     out = None if out_dir is None else Path(out_dir)
     ckpt = None if out is None else out / CHECKPOINT_DIR / CHECKPOINT_FILE
@@ -146,10 +147,11 @@ def train(
     else:
         if ckpt is not None and ckpt.exists():
             raise UserError(f"{out} already holds a training run; resume it or choose another directory")
-        state = _start_state(config, params, init)
+        state = _start_state(config, train_params, init)
         log.truncate(-1)  # records of an attempt killed before its first checkpoint
 
-    chunk = chunk_function(config, params)
+    # the learner trains and validates in config.training_params(params); the saved files keep params
+    chunk = chunk_function(config, train_params)
     budget = config.session_iterations()
     budget_arr = jnp.int32(budget)
     per_chunk = config.chunk_iterations
@@ -168,7 +170,7 @@ def train(
             new_state, m = chunk(state, w, budget_arr)
             jax.block_until_ready(new_state)
             seconds = time.perf_counter() - t0
-            state, validation = _validate(new_state, w, config, params, budget)
+            state, validation = _validate(new_state, w, config, train_params, budget)
             n_chunks += 1
             record = chunk_record(
                 m,
