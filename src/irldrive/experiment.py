@@ -34,8 +34,15 @@ from irldrive.experts.scripted import ScriptedStyle
 from irldrive.rl.config import DQNConfig
 from irldrive.sim.params import SimParams
 
-IRL_DQN = DQNConfig(gradient_steps=4, n_step=5, target_update_interval=250, tau=1.0)
-"""The IRL step's DQN: 4 updates per iteration, 5-step targets, a hard target copy every 250 updates.
+IRL_DQN = DQNConfig(
+    gradient_steps=4, n_step=5, target_update_interval=250, tau=1.0, dense_training_traffic=False
+)
+"""The IRL step's DQN: 4 updates per iteration, 5-step targets, a hard target copy every 250 updates,
+trained in the demonstrations' own traffic: Algorithm 1's RL step solves the MDP whose feature
+expectations it matches. With DQNConfig's dense training traffic instead (`--set
+dqn.dense_training_traffic=true`, seeds 0-4 as below, 2026-12-17) the final agent collided in
+11.5/4.5/5.0/4.0/13.0% (mean 7.6% against 9.4%), with largest Table 1 gaps 0.413/0.377/0.170/0.227/
+0.102 (two within the paper's 0.209, against three): within the seed-to-seed spread either way.
 DQNConfig's Polyak default (better for `irldrive train` on the hand-made reward) measured on the paper
 run, seeds 0/1: collisions 10.5/9.0%, largest Table 1 gaps 0.403/0.132, against 13.0/8.5% and
 0.315/0.088 with hard copies: no clear gain, and every IRL and benchmark figure of the README is
