@@ -200,7 +200,9 @@ def test_the_session_result_is_the_validation_best_chunk_network():
     assert scores[0] is None and all(s is not None for s in scores[1:])
     scored = scores[1:]
     assert float(result.state.best_score) == pytest.approx(max(scored), rel=1e-6)
-    again = mean_greedy_return(result.q_network, W, PARAMS, episodes=20, seed=cfg.validation_seed)
+    # the validation roads are those of the training traffic (dense by default)
+    roads = cfg.training_params(PARAMS)
+    again = mean_greedy_return(result.q_network, W, roads, episodes=20, seed=cfg.validation_seed)
     assert again == pytest.approx(max(scored), rel=1e-6)
     if scores[-1] < max(scored):
         assert not np.array_equal(
@@ -241,10 +243,11 @@ def test_dense_training_traffic_fills_the_training_roads_only():
     """With dense_training_traffic the learner's roads hold a car in every slot at reset and respawn."""
     sparse = SimParams(spawn_probability=0.3)
     cfg = dataclasses.replace(SMALL, dense_training_traffic=True)
+    plain = dataclasses.replace(SMALL, dense_training_traffic=False)
     assert cfg.training_params(sparse) == dataclasses.replace(sparse, spawn_probability=1.0)
-    assert SMALL.training_params(sparse) is sparse
+    assert plain.training_params(sparse) is sparse
     dense_run = train(cfg, W, sparse)
-    plain_run = train(SMALL, W, sparse)
+    plain_run = train(plain, W, sparse)
     # passed cars leave their slot until they respawn ahead, so not every slot is full at every step
     assert float(np.mean(np.asarray(dense_run.state.env.car_active))) > 0.6
     assert float(np.mean(np.asarray(plain_run.state.env.car_active))) < 0.5
