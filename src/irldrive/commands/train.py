@@ -139,7 +139,8 @@ def run(args: argparse.Namespace) -> int:
     resume = args.resume and (out / CHECKPOINT_DIR / CHECKPOINT_FILE).exists()
     print(
         f"training on reward {source}: {config.session_iterations() * config.n_envs:,} env steps "
-        f"({config.n_envs} roads), about {config.session_updates():,} updates"
+        f"({config.n_envs} roads{', every car slot filled' if config.dense_training_traffic else ''}), "
+        f"about {config.session_updates():,} updates"
     )
     result = train(
         config, weights, params, out_dir=out, resume=resume, progress=True, tensorboard=args.tensorboard
