@@ -80,6 +80,7 @@ def _study(args: argparse.Namespace) -> None:
                 "car_ahead": ev.kinds.car_ahead,
                 "car_beside": ev.kinds.car_beside,
                 "wall": ev.kinds.wall,
+                "lane_keeping": ev.lane_keeping.share_within,
                 "seconds": time.perf_counter() - t,
             }
         )
@@ -87,7 +88,8 @@ def _study(args: argparse.Namespace) -> None:
             r = rows[-1]
             print(
                 f"seed {seed}: {100 * r['collision_free']:.1f}% collision-free ({r['collisions']} crashes: "
-                f"{r['car_ahead']} ahead, {r['car_beside']} beside, {r['wall']} wall) in {r['seconds']:.0f} s",
+                f"{r['car_ahead']} ahead, {r['car_beside']} beside, {r['wall']} wall), "
+                f"{100 * r['lane_keeping']:.1f}% of the time within 0.5 m of a lane centre, in {r['seconds']:.0f} s",
                 flush=True,
             )
     shares = [r["collision_free"] for r in rows]

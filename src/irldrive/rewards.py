@@ -43,7 +43,9 @@ def handmade_weights(params: SimParams) -> np.ndarray:
     a lane centre at heading 0 (a centring bonus), and only the two nearest bins ahead cost -1. A car
     in the next lane hides that wall reading, so an outer lane earned it more often than the middle
     one, and the DQN learned to pass two lanes over; without it, and with the wider near band, the
-    DQN's collision-free share over training seeds 0-19 rose from 96.9% to 98.1% (README).
+    DQN's collision-free share over training seeds 0-19 rose from 96.9% to 98.1% (400,000 env steps,
+    default traffic; README). Nothing here pays for the last metre of centring within a lane (the
+    side sensors' 2.4 m bins cannot see it): the DQN keeps to its lane, often 0.3-0.5 m off centre.
     """
     w = np.zeros((params.n_sensors, params.n_bins), np.float64)
     angles = np.asarray(params.sensor_angles_deg)

@@ -25,8 +25,11 @@ class DQNConfig:
     n_envs: int = 16
     """Roads simulated side by side; each vector step adds this many transitions (16 with batch 64:
     each transition is replayed 4 times on average; measured more sample-efficient here than 32)."""
-    total_steps: int = 400_000
-    """Env steps (transitions) of one training session, rounded up to whole chunks."""
+    total_steps: int = 800_000
+    """Env steps (transitions) of one training session, rounded up to whole chunks. 800,000: on the
+    hand-made reward (1,000 test episodes per seed, a 2-core AMD EPYC, 2026-12-17) a mean of 98.9%
+    collision-free over seeds 0-19 (sd 0.4, 98.1-99.6%, 10 of 20 seeds at 99% or more), against 98.4%
+    (sd 0.5, 1 of 20) with 400,000, the earlier default; training takes twice as long (~32 s)."""
     learning_starts: int = 5_000
     """Transitions in the replay before the first update."""
     train_frequency: int = 1
@@ -102,7 +105,7 @@ class DQNConfig:
     """Train and validate on roads whose every car slot holds a car (`SimParams.spawn_probability` = 1
     at reset and respawn, against the default 0.8), so that the rare situations with two cars ahead
     come up more often and tell the chunk networks apart; every evaluation keeps the simulator's own
-    traffic (`training_params`). On the hand-made reward at the default budget (1,000 test episodes
+    traffic (`training_params`). On the hand-made reward with 400,000 env steps (1,000 test episodes
     per seed in the default traffic, a 2-core AMD EPYC, 2026-12-17): a mean of 98.4% collision-free
     over seeds 0-19 (sd 0.5, 97.4-99.1%), against 98.1% (sd 1.0, 95.0-99.2%) without; validating in
     the default traffic instead gave 98.3% (sd 0.5)."""

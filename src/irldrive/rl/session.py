@@ -20,7 +20,7 @@ counted in env steps (`config.total_steps`), and its gradient updates follow fro
 3000 inner iterations are 3000 updates: about `total_steps = 3000 * n_envs / gradient_steps` (48,000
 env steps at the defaults, plus the warm-up). Measured here that is far too little to learn to drive
 (after ~3,000 updates the training episodes still collided ~80% of the time); the default session,
-400,000 env steps and ~24,700 updates, is what the lead's IRL budget should be weighed against.
+800,000 env steps and ~49,700 updates, is what the lead's IRL budget should be weighed against.
 """
 
 from __future__ import annotations
