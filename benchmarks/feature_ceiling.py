@@ -48,7 +48,6 @@ def main() -> None:
 
 
 def _measure(args: argparse.Namespace) -> None:
-    import jax
     import jax.numpy as jnp
     import numpy as np
 
@@ -59,7 +58,7 @@ def _measure(args: argparse.Namespace) -> None:
     from irldrive.rl.policy import evaluate_greedy, greedy_policy, load_run_network
     from irldrive.sim.params import SimParams
     from irldrive.sim.rollout import Policy, rollout_episodes
-    from irldrive.sim.scenarios import random_scenarios
+    from irldrive.sim.scenarios import seeded_road_batches
 
     params = SimParams()
     style = ScriptedStyle(home_lane=args.home_lane)
@@ -95,12 +94,10 @@ def _measure(args: argparse.Namespace) -> None:
     )  # fmt: skip
 
     def returns(policy: Policy) -> dict[str, float]:
-        # the evaluation roads of evaluate_greedy: batches of 500 from fold_in(key, first episode)
+        # the evaluation roads of evaluate_greedy (its default batch of 500)
         sums, discounted, crashes, steps, total = [], [], 0, 0, 0.0
-        for start in range(0, args.eval_episodes, 500):
-            n = min(500, args.eval_episodes - start)
-            k_init, k_run = jax.random.split(jax.random.fold_in(jax.random.key(args.eval_seed), start))
-            out = rollout_episodes(policy, k_run, random_scenarios(k_init, n, params), params)
+        for k_run, initial in seeded_road_batches(args.eval_seed, args.eval_episodes, params, batch=500):
+            out = rollout_episodes(policy, k_run, initial, params)
             r = jnp.where(out.valid[:, 1:], linear_reward(weights, out.bins[:, 1:], params.n_bins), 0.0)
             sums.append(np.asarray(jnp.sum(r, axis=1)))
             discounted.append(np.asarray(jnp.sum(r * args.gamma ** jnp.arange(r.shape[1]), axis=1)))

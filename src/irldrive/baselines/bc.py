@@ -106,8 +106,6 @@ def train_bc(
     for name, value in (("epochs", epochs), ("batch_size", batch_size)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-    if not (learning_rate > 0 and math.isfinite(learning_rate)):
-        raise ValueError(f"learning_rate must be a positive number, got {learning_rate!r}")
     bins, actions = state_action_pairs(trajectories)
     if bins.shape[0] == 0:
         raise UserError("the demonstrations hold no (state, action) pair to clone")
@@ -145,6 +143,8 @@ def fit_classifier(
     for name, value in (("updates", updates), ("batch_size", batch_size)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    if not (learning_rate > 0 and math.isfinite(learning_rate)):
+        raise ValueError(f"learning_rate must be a positive number, got {learning_rate!r}")
     m = bins.shape[0]
     if m == 0:
         raise ValueError("no (state, action) pair to fit")

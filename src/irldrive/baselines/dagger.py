@@ -29,7 +29,7 @@ from irldrive.experts.scripted import ScriptedStyle, scripted_action
 from irldrive.rl.network import QNetwork
 from irldrive.sim.core import Observation, observe, step
 from irldrive.sim.params import SimParams
-from irldrive.sim.scenarios import random_scenarios
+from irldrive.sim.scenarios import seeded_road_batches
 from irldrive.sim.state import SimState
 
 
@@ -101,16 +101,13 @@ def labelled_states(
     and label every state reached with the scripted expert's action, `batch` roads at a time."""
     if episodes < 1 or batch < 1:
         raise ValueError(f"episodes and batch must be >= 1, got {episodes} and {batch}")
-    key = jax.random.key(seed)
     bins, labels, collisions = [], [], 0
-    for start in range(0, episodes, batch):
-        n = min(batch, episodes - start)
-        k_init, k_run = jax.random.split(jax.random.fold_in(key, start))
+    for k_run, initial in seeded_road_batches(seed, episodes, params, batch=batch):
         b, lab, taken, crashed = jax.device_get(
             _labelled_rollout(
                 net,
                 k_run,
-                random_scenarios(k_init, n, params),
+                initial,
                 style=style,
                 params=params,
                 expert_drives=net is None,

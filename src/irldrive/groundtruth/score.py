@@ -34,7 +34,7 @@ from irldrive.rl.network import QNetwork
 from irldrive.rl.policy import rollout_greedy
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch, Policy, random_policy, rollout_episodes
-from irldrive.sim.scenarios import random_scenarios
+from irldrive.sim.scenarios import seeded_road_batches
 
 Agent = QNetwork | Policy
 """A greedy Q-network (one compilation for every network) or any `Policy` (one per function)."""
@@ -108,12 +108,9 @@ def evaluate(
         raise ValueError(f"gamma must lie in [0, 1), got {gamma}")
     w = check_weights(np.asarray(weights), params, source="reward weights").astype(np.float64)
     parts = _components(agent)
-    key = jax.random.key(seed)
     mus, collisions, lengths = [], [], []
-    for start in range(0, episodes, batch):
-        n = min(batch, episodes - start)
-        k_init, k_run = jax.random.split(jax.random.fold_in(key, start))
-        initial = random_scenarios(k_init, n, params)
+    for k_run, initial in seeded_road_batches(seed, episodes, params, batch=batch):
+        n = initial.t.shape[0]
         mu = np.zeros((n, params.n_features))
         coll, length = np.zeros(n), np.zeros(n)
         for component, p in parts:

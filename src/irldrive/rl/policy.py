@@ -25,7 +25,7 @@ from irldrive.sim.collision_sight import CollisionSight, StruckCarViews, sight_o
 from irldrive.sim.core import Observation
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch, Policy, rollout_episodes
-from irldrive.sim.scenarios import random_scenarios
+from irldrive.sim.scenarios import random_scenarios, seeded_road_batches
 from irldrive.sim.state import SimState
 
 Q_NETWORK_FILE = "q_network.npz"
@@ -115,16 +115,13 @@ def evaluate_greedy(
     """Run the greedy policy on `episodes` random roads drawn from `seed`, `batch` at a time."""
     if episodes < 1:
         raise UserError(f"evaluation episodes must be >= 1, got {episodes}")
-    key = jax.random.key(seed)
     collisions, lengths = 0, []
     kinds = np.zeros(len(CollisionKinds._fields), np.int64)
     sights: list[CollisionSight] = []
     tracks: list[tuple[np.ndarray, ...]] = []  # (lane, lateral offset, heading, valid) per batch
     first: tuple[EpisodeBatch, StruckCarViews] | None = None
-    for start in range(0, episodes, batch):
-        n = min(batch, episodes - start)
-        k_init, k_run = jax.random.split(jax.random.fold_in(key, start))
-        out = rollout_greedy(q, k_run, random_scenarios(k_init, n, params), params)
+    for k_run, initial in seeded_road_batches(seed, episodes, params, batch=batch):
+        out = rollout_greedy(q, k_run, initial, params)
         collisions += int(np.sum(np.asarray(out.collision)))
         lengths.append(np.asarray(out.length))
         kinds += np.asarray(batch_collision_kinds(out, params))

@@ -6,6 +6,8 @@ fixed; cars that are passed respawn at random afterwards, from the key given to 
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import jax
 import jax.numpy as jnp
 
@@ -68,6 +70,19 @@ def fixed_scenario(name: str, params: SimParams) -> SimState:
 def random_scenarios(key: jax.Array, n: int, params: SimParams) -> SimState:
     """n seeded random initial states, batched along a leading axis of every leaf."""
     return jax.vmap(lambda k: reset(k, params))(jax.random.split(key, n))
+
+
+def seeded_road_batches(
+    seed: int, episodes: int, params: SimParams, *, batch: int
+) -> Iterator[tuple[jax.Array, SimState]]:
+    """The roads of `episodes` seeded episodes, `batch` at a time: per batch the rollout key and the
+    initial states (n roads, n <= batch), the batch of episodes [start, start + n) drawn from
+    `fold_in(key(seed), start)`. Every seeded evaluation draws its roads here, so that two of the
+    same seed and batch see the same roads."""
+    key = jax.random.key(seed)
+    for start in range(0, episodes, batch):
+        k_init, k_run = jax.random.split(jax.random.fold_in(key, start))
+        yield k_run, random_scenarios(k_init, min(batch, episodes - start), params)
 
 
 def stack_states(states: list[SimState]) -> SimState:
