@@ -85,6 +85,10 @@ def test_flag_errors_are_one_line(tmp_path, capsys):
     assert "--reward handmade" in capsys.readouterr().err
     assert _train("--reward", "handmade", "--out", str(tmp_path / "r"), "--set", "dqn.gama=0.9") == 2
     assert "unknown key 'gama'" in capsys.readouterr().err
+    bad_metric = ("--set", "dqn.validation_metric=crashes")
+    assert _train("--reward", "handmade", "--out", str(tmp_path / "r"), *bad_metric) == 2
+    err = capsys.readouterr().err.strip()
+    assert "validation_metric" in err and "'collisions'" in err and len(err.splitlines()) == 1
     assert main(["train", "--resume", "--out", str(tmp_path / "nothing")]) == 2
     assert "holds no run" in capsys.readouterr().err
     assert main(["play", str(tmp_path / "nothing")]) == 2

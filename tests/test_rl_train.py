@@ -187,30 +187,80 @@ def test_tensorboard_event_files_hold_the_metrics(tmp_path):
     assert read_metrics(tmp_path / "metrics.jsonl")[0]["loss"] == 0.5
 
 
+def _candidates(metrics):
+    """(chunk, name, (collision-free share, return)) of every validated network, in the session's order."""
+    out = []
+    for i, r in enumerate(metrics):
+        if r["validation_return"] is not None:
+            out.append((i, "online", (r["validation_collision_free"], r["validation_return"])))
+        if r["average_validation_return"] is not None:
+            out.append(
+                (i, "average", (r["average_validation_collision_free"], r["average_validation_return"]))
+            )
+    return out
+
+
 def test_the_session_result_is_the_validation_best_chunk_network():
-    """Every chunk after the exploration decay is scored by the greedy return on the validation roads;
-    the result is the network of the highest score, training goes on from the last one, and with
-    validation off the result is the last network."""
-    from irldrive.rl.policy import mean_greedy_return
+    """Every chunk after the exploration decay scores its online network and the running average of
+    the chunk networks on the validation roads; the result is the best of all (by default: fewest
+    collisions, then the highest return; with validation_metric "return": the highest return; ties:
+    the later), training goes on from the last online network, and with validation off the result is
+    the last network."""
+    from irldrive.rl.policy import greedy_validation
 
     cfg = dataclasses.replace(SMALL, total_steps=1600, validation_episodes=20)
     result = train(cfg, W, PARAMS)
-    scores = [r["validation_return"] for r in result.metrics]
     # 4 chunks of 50 vector steps; epsilon has decayed at step 0.3 x 200 = 60, after the first chunk
-    assert scores[0] is None and all(s is not None for s in scores[1:])
-    scored = scores[1:]
-    assert float(result.state.best_score) == pytest.approx(max(scored), rel=1e-6)
+    assert result.metrics[0]["validation_return"] is None
+    candidates = _candidates(result.metrics)
+    assert [(i, name) for i, name, _ in candidates] == [
+        (i, n) for i in (1, 2, 3) for n in ("online", "average")
+    ]
+    chunk, name, score = max(reversed(candidates), key=lambda c: c[2])  # ties: the later one
+    assert [r["validation_best"] for r in result.metrics if r["validation_best"]][-1] == name
+    assert result.metrics[chunk]["validation_best"] == name
+    assert np.asarray(result.state.best_score) == pytest.approx(score, rel=1e-6)
     # the validation roads are those of the training traffic (dense by default)
     roads = cfg.training_params(PARAMS)
-    again = mean_greedy_return(result.q_network, W, roads, episodes=20, seed=cfg.validation_seed)
-    assert again == pytest.approx(max(scored), rel=1e-6)
-    if scores[-1] < max(scored):
+    again = greedy_validation(result.q_network, W, roads, episodes=20, seed=cfg.validation_seed)
+    assert (again.collision_free, again.mean_return) == pytest.approx(score, rel=1e-6)
+    if (chunk, name) != (3, "online"):
         assert not np.array_equal(
             np.asarray(result.q_network.layers[-1].weight), np.asarray(result.state.online.layers[-1].weight)
         )
-    off = train(dataclasses.replace(cfg, validation_episodes=0), W, PARAMS)
-    assert all(r["validation_return"] is None for r in off.metrics)
-    assert off.q_network is off.state.online
+    by_return = train(dataclasses.replace(cfg, validation_metric="return"), W, PARAMS)
+    assert _candidates(by_return.metrics) == candidates  # the same session, chosen otherwise
+    assert np.asarray(by_return.state.best_score) == pytest.approx(
+        (0.0, max(c[2][1] for c in candidates)), rel=1e-6
+    )
+    online_only = train(dataclasses.replace(cfg, snapshot_average=0.0), W, PARAMS)
+    assert [(i, n) for i, n, _ in _candidates(online_only.metrics)] == [(i, "online") for i in (1, 2, 3)]
+
+
+def test_the_average_blends_each_chunk_network_into_the_last_average(tmp_path):
+    """average <- (1 - a) average + a online after each chunk, from the session's first network."""
+    from irldrive.rl.state import init_train_state
+
+    cfg = dataclasses.replace(SMALL, total_steps=800, snapshot_average=0.25)  # 2 chunks
+
+    def stop_after_first_chunk(record):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, W, PARAMS, out_dir=tmp_path, on_chunk=stop_after_first_chunk)
+    after_one, _ = load_checkpoint(tmp_path / "checkpoints" / "latest.npz", config=cfg, params=PARAMS)
+    done = train(cfg, W, PARAMS, out_dir=tmp_path, resume=True)
+    first = init_train_state(cfg, cfg.training_params(PARAMS)).online
+
+    def blend(average, online):
+        return jax.tree.map(lambda m, o: 0.75 * m + 0.25 * o, average, online)
+
+    for got, want in (
+        (after_one.average_online, blend(first, after_one.online)),
+        (done.state.average_online, blend(after_one.average_online, done.state.online)),
+    ):
+        for g, e in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+            np.testing.assert_allclose(np.asarray(g), np.asarray(e), rtol=1e-5, atol=1e-6)
 
 
 def test_validation_starts_once_epsilon_has_decayed():

@@ -35,11 +35,23 @@ from irldrive.rl.config import DQNConfig
 from irldrive.sim.params import SimParams
 
 IRL_DQN = DQNConfig(
-    gradient_steps=4, n_step=5, target_update_interval=250, tau=1.0, dense_training_traffic=False
+    gradient_steps=4,
+    n_step=5,
+    target_update_interval=250,
+    tau=1.0,
+    dense_training_traffic=False,
+    validation_metric="return",
+    snapshot_average=0.0,
 )
 """The IRL step's DQN: 4 updates per iteration, 5-step targets, a hard target copy every 250 updates,
-trained in the demonstrations' own traffic: Algorithm 1's RL step solves the MDP whose feature
-expectations it matches. With DQNConfig's dense training traffic instead (`--set
+trained in the demonstrations' own traffic and choosing its chunk network by the return under w
+alone: Algorithm 1's RL step solves the MDP whose feature expectations it matches, for the reward
+it is given. With DQNConfig's choice instead (the fewest validation collisions first, the average of
+the chunk networks a candidate: `--set dqn.validation_metric=collisions --set
+dqn.snapshot_average=0.3`, seeds 0-4 as below, 2026-12-17) the final agent collided in
+9.0/7.5/4.5/8.0/6.5% (mean 7.1% against 9.4%) with largest Table 1 gaps 0.156/0.519/0.468/0.162/
+0.154 (three within the paper's 0.209, as without); the default seeds 4.5% and 0.415 (against 7.0%
+and 0.155): within the seed-to-seed spread. With DQNConfig's dense training traffic instead (`--set
 dqn.dense_training_traffic=true`, seeds 0-4 as below, 2026-12-17) the final agent collided in
 11.5/4.5/5.0/4.0/13.0% (mean 7.6% against 9.4%), with largest Table 1 gaps 0.413/0.377/0.170/0.227/
 0.102 (two within the paper's 0.209, against three): within the seed-to-seed spread either way.
@@ -47,7 +59,7 @@ DQNConfig's Polyak default (better for `irldrive train` on the hand-made reward)
 run, seeds 0/1: collisions 10.5/9.0%, largest Table 1 gaps 0.403/0.132, against 13.0/8.5% and
 0.315/0.088 with hard copies: no clear gain, and every IRL and benchmark figure of the README is
 measured with hard copies. The rest are DQNConfig's defaults: prioritised replay, Huber delta 10 and
-the validation-best chunk network as each iteration's policy. On the paper run over seeds 0-4
+the validation-best chunk network (by return) as each iteration's policy. On the paper run over seeds 0-4
 (`--set dqn.seed=S --set irl.seed=S`, a 2-core AMD EPYC, 2026-12-17) the final agent collided in
 7.0/13.5/12.0/10.0/4.5% (largest Table 1 gaps 0.584/0.235/0.174/0.144/0.153), against
 12/26/40/12/12% (0.132/0.271/0.411/0.623/0.233) with the earlier uniform replay, Huber delta 1 and

@@ -75,12 +75,19 @@ class ExpertSelection:
 
 
 EXPERT_DQN = DQNConfig(
-    total_steps=2_000_000, n_step=1, target_update_interval=250, tau=1.0, dense_training_traffic=False
+    total_steps=2_000_000,
+    n_step=1,
+    target_update_interval=250,
+    tau=1.0,
+    dense_training_traffic=False,
+    validation_metric="return",
+    snapshot_average=0.0,
 )
 """Each session: 2M env steps (62.5k updates); with the default three seeds, 6M steps in all. 1-step
 targets, a hard target copy every 250 updates and the simulator's own traffic (as the IRL step, so
-that the expert is the best driver for w* in the MDP the learners solve); the rest as DQNConfig's
-defaults (prioritised replay, Huber delta 10, the validation-best network of the session). The README's benchmark figures were
+that the expert is the best driver for w* in the MDP the learners solve) and the session's online
+network of the highest validation return under w* (the IRL step's choice, not DQNConfig's fewest
+collisions); the rest as DQNConfig's defaults (prioritised replay, Huber delta 10). The README's benchmark figures were
 measured with the earlier defaults (uniform replay, Huber delta 1, the last network)."""
 
 EXPERT_SELECTION = ExpertSelection()

@@ -25,7 +25,9 @@ from irldrive.rl.network import QNetwork, init_q_network
 from irldrive.rl.state import N_ACTIONS, TrainState, init_train_state
 from irldrive.sim.params import SimParams
 
-FORMAT = "irldrive-dqn-checkpoint-3"  # 2: the replay stores `done` (n-step targets); 3: W1 as (in, out) rows
+# 2: the replay stores `done` (n-step targets); 3: W1 as (in, out) rows; 4: the average of the chunk
+# networks and the validation score as (collision-free share, return)
+FORMAT = "irldrive-dqn-checkpoint-4"
 NETWORK_FORMAT = "irldrive-q-network-2"  # 2: W1 as (in, out) rows (FeatureLayer)
 
 

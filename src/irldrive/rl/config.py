@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 from irldrive.sim.params import SimParams
 
@@ -27,9 +28,11 @@ class DQNConfig:
     each transition is replayed 4 times on average; measured more sample-efficient here than 32)."""
     total_steps: int = 800_000
     """Env steps (transitions) of one training session, rounded up to whole chunks. 800,000: on the
-    hand-made reward (1,000 test episodes per seed, a 2-core AMD EPYC, 2026-12-17) a mean of 98.9%
-    collision-free over seeds 0-19 (sd 0.4, 98.1-99.6%, 10 of 20 seeds at 99% or more), against 98.4%
-    (sd 0.5, 1 of 20) with 400,000, the earlier default; training takes twice as long (~32 s)."""
+    hand-made reward (1,000 test episodes per seed, a 2-core AMD EPYC, 2026-12-17; the session's
+    result then the online network of the highest validation return) a mean of 98.9% collision-free
+    over seeds 0-19 (sd 0.4, 98.1-99.6%, 10 of 20 seeds at 99% or more), against 98.4% (sd 0.5, 1 of
+    20) with 400,000, the earlier default; training takes twice as long (~32 s). With today's choice
+    of the result (`validation_metric`, `snapshot_average`) 99.2% (sd 0.4, 98.6-100%, 14 of 20)."""
     learning_starts: int = 5_000
     """Transitions in the replay before the first update."""
     train_frequency: int = 1
@@ -111,13 +114,30 @@ class DQNConfig:
     the default traffic instead gave 98.3% (sd 0.5)."""
     validation_episodes: int = 200
     """Greedy episodes on seeded validation roads after every chunk that ends once epsilon has decayed;
-    the network of the highest mean return under w is the session's result (`TrainResult.q_network`,
-    `q_network.npz`), while training continues from the last one. 0: the result is the last network.
-    On the hand-made reward at the default budget (seeds 0-9, 1,000 test episodes each) the last
+    the best network there (`validation_metric`, of the candidates of `snapshot_average`) is the
+    session's result (`TrainResult.q_network`, `q_network.npz`), while training continues from the
+    last one. 0: the result is the last network. Measured when the best was the highest return, of
+    the online networks only, on the earlier hand-made reward at the default budget (seeds 0-9, 1,000 test episodes each) the last
     network drove 91.7% of the episodes without a collision on average (80.4-97.3%), the
     validation-best 96.7% (93.7-98.5%): DQN's greedy policy swings from chunk to chunk."""
+    snapshot_average: float = 0.3
+    """Weight of the newest chunk network in a running average of the session's chunk networks
+    (average <- (1 - a) average + a online, after every chunk; the weights themselves are averaged,
+    as in stochastic weight averaging); each validated chunk scores both the online network and the
+    average, and the best of all is the result. 0: only the online networks are candidates. On the
+    hand-made reward (the same 20 sessions either way, 1,000 test episodes each, 2026-12-17): a mean
+    of 99.2% collision-free (14 of 20 seeds at 99% or more) against 99.0% (10 of 20) with 0; a weight
+    of 0.15 gave 99.1% against 0.3's 99.3% on seeds 0-9."""
     validation_seed: int = 777
     """Seed of the validation roads (the test roads of `irldrive train`/`evaluate` use other seeds)."""
+    validation_metric: Literal["return", "collisions"] = "collisions"
+    """What the validation compares chunk networks by: the mean return under w alone, or first the
+    share of validation episodes without a collision and, among networks equal in that, the mean
+    return. A collision ends the episode (it is part of the MDP, not of the reward), so the second
+    reads no more than the first does; it matters because a reward w·phi can pay a risky driver more
+    than a safe one (the hand-made reward does: see the README). With the online networks only, on
+    the hand-made reward (the same 20 sessions, 2026-12-17): 99.0% collision-free against 98.9% by
+    the return alone; by 1,000 validation roads instead of 200, 99.1% (40% slower)."""
     seed: int = 0
     """Seed of the network's initial weights, the roads and the exploration."""
     chunk_steps: int = 16_000
@@ -147,6 +167,12 @@ class DQNConfig:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
         if not (_is_int(self.validation_episodes) and self.validation_episodes >= 0):
             raise ValueError(f"validation_episodes must be an integer >= 0, got {self.validation_episodes!r}")
+        if not (_is_float(self.snapshot_average) and 0.0 <= self.snapshot_average <= 1.0):
+            raise ValueError(f"snapshot_average must lie in [0, 1], got {self.snapshot_average!r}")
+        if self.validation_metric not in ("return", "collisions"):
+            raise ValueError(
+                f"validation_metric must be 'return' or 'collisions', got {self.validation_metric!r}"
+            )
         if not _is_int(self.validation_seed):
             raise ValueError(f"validation_seed must be an integer, got {self.validation_seed!r}")
         if not (_is_int(self.learning_starts) and self.learning_starts >= 0):

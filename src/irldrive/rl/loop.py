@@ -162,6 +162,7 @@ def vector_step(
         key=state.key,
         step=state.step + 1,
         n_updates=n_updates,
+        average_online=state.average_online,  # averaged between chunks, by the session
         best_online=state.best_online,  # chosen between chunks, by the session
         best_score=state.best_score,
     )

@@ -98,8 +98,8 @@ def plot_learning_curve(
     records: list[dict[str, Any]], path: Path, *, title: str = "DQN learning curve"
 ) -> None:
     """PNG of the mean episode return and the collision rate per chunk against env steps, with the
-    greedy policy's validation return of the chunks that were validated (the best one ringed: the
-    session's result)."""
+    greedy policy's validation return and collision rate of the chunks that were validated (the
+    session's result ringed)."""
     import io
 
     import matplotlib
@@ -111,7 +111,12 @@ def plot_learning_curve(
 
     rows = [r for r in records if r.get("episode_return") is not None]
     steps = [r["env_steps"] for r in rows]
-    fig, (ax_r, ax_c) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    # records written before the validation counted collisions have no third panel
+    checked = [r for r in records if r.get("validation_collision_free") is not None]
+    fig, axes = plt.subplots(
+        3 if checked else 2, 1, figsize=(7, 7.5 if checked else 5.5), sharex=True, squeeze=True
+    )
+    ax_r, ax_c = axes[0], axes[1]
     ax_r.plot(steps, [r["episode_return"] for r in rows], color="tab:blue", label="training episodes")
     validated = [r for r in records if r.get("validation_return") is not None]
     if validated:
@@ -122,11 +127,19 @@ def plot_learning_curve(
             marker=".",
             label="greedy, validation roads",
         )
-        # ties: the later chunk, as the session keeps it
-        best = max(reversed(validated), key=lambda r: r["validation_return"])
+        best = _session_result(validated)
+        if best.get("average_validation_return") is not None:
+            ax_r.plot(
+                [r["env_steps"] for r in validated],
+                [r["average_validation_return"] for r in validated],
+                color="tab:olive",
+                marker=".",
+                linestyle=":",
+                label="average of the chunk networks",
+            )
         ax_r.scatter(
             [best["env_steps"]],
-            [best["validation_return"]],
+            [best[_RETURN_OF[best.get("validation_best") or "online"]]],
             s=120,
             facecolors="none",
             edgecolors="black",
@@ -140,12 +153,68 @@ def plot_learning_curve(
     ax_c.plot(steps, [r["epsilon"] for r in rows], color="gray", linestyle="--", label="epsilon")
     ax_c.set_ylim(-0.02, 1.02)
     ax_c.set_ylabel("fraction")
-    ax_c.set_xlabel("environment steps")
     ax_c.legend(loc="upper right")
     ax_c.grid(alpha=0.3)
+    if checked:
+        _plot_validation_collisions(axes[2], checked)
+    axes[-1].set_xlabel("environment steps")
     fig.suptitle(title)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
     atomic_write_bytes(path, buf.getvalue())
+
+
+def _plot_validation_collisions(ax: Any, checked: list[dict[str, Any]]) -> None:
+    """The share of validation episodes that ended in a collision, in percent (the online network and,
+    where recorded, the average of the chunk networks), the session's result ringed."""
+    steps = [r["env_steps"] for r in checked]
+    ax.plot(
+        steps,
+        [100 * (1 - r["validation_collision_free"]) for r in checked],
+        color="tab:green",
+        marker=".",
+        label="greedy, validation roads",
+    )
+    averaged = [r for r in checked if r.get("average_validation_collision_free") is not None]
+    if averaged:
+        ax.plot(
+            [r["env_steps"] for r in averaged],
+            [100 * (1 - r["average_validation_collision_free"]) for r in averaged],
+            color="tab:olive",
+            marker=".",
+            linestyle=":",
+            label="average of the chunk networks",
+        )
+    best = _session_result(checked)
+    key = (
+        "average_validation_collision_free"
+        if best.get("validation_best") == "average"
+        else "validation_collision_free"
+    )
+    ax.scatter(
+        [best["env_steps"]],
+        [100 * (1 - best[key])],
+        s=120,
+        facecolors="none",
+        edgecolors="black",
+        label="the session's result",
+        zorder=3,
+    )
+    ax.set_ylim(bottom=0)
+    ax.set_ylabel("validation episodes\nwith a collision (%)")
+    ax.legend(loc="upper right")
+    ax.grid(alpha=0.3)
+
+
+_RETURN_OF = {"online": "validation_return", "average": "average_validation_return"}
+
+
+def _session_result(validated: list[dict[str, Any]]) -> dict[str, Any]:
+    """The validated record whose network the session kept: the last one with a `validation_best`
+    (records written before that key existed: the highest return, ties the later chunk)."""
+    marked = [r for r in validated if r.get("validation_best")]
+    if marked:
+        return marked[-1]
+    return max(reversed(validated), key=lambda r: r["validation_return"])

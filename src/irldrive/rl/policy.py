@@ -52,21 +52,40 @@ def rollout_greedy(q: QNetwork, key: jax.Array, initial: SimState, params: SimPa
 @partial(jax.jit, static_argnames=("params", "episodes"))
 def _greedy_returns(
     q: QNetwork, weights: jax.Array, key: jax.Array, params: SimParams, episodes: int
-) -> jax.Array:
-    """(episodes,) undiscounted returns sum_{t>=1} w·phi(s_t) of greedy episodes on random roads."""
+) -> tuple[jax.Array, jax.Array]:
+    """(episodes,) undiscounted returns sum_{t>=1} w·phi(s_t) of greedy episodes on random roads, and
+    (episodes,) bool: which ended in a collision."""
     k_init, k_run = jax.random.split(key)
     out = rollout_greedy(q, k_run, random_scenarios(k_init, episodes, params), params)
     rewards = linear_reward(weights, out.bins[:, 1:], params.n_bins)  # (E, T)
-    return jnp.sum(jnp.where(out.valid[:, 1:], rewards, 0.0), axis=1)
+    return jnp.sum(jnp.where(out.valid[:, 1:], rewards, 0.0), axis=1), out.collision
+
+
+class ValidationScore(NamedTuple):
+    """How a network drove the validation roads: what a session compares its chunk networks by."""
+
+    mean_return: float
+    """Mean undiscounted return under r = w·phi(s') (a collision forfeits the rest of the episode)."""
+    collision_free: float
+    """Share of the episodes without a collision."""
+
+
+def greedy_validation(
+    q: QNetwork, weights: jax.Array, params: SimParams, *, episodes: int, seed: int
+) -> ValidationScore:
+    """The greedy policy on `episodes` random roads of `seed` (`DQNConfig.validation_episodes`)."""
+    returns, collided = _greedy_returns(q, weights, jax.random.key(seed), params, episodes)
+    return ValidationScore(
+        mean_return=float(jnp.mean(returns)), collision_free=float(1.0 - jnp.mean(collided))
+    )
 
 
 def mean_greedy_return(
     q: QNetwork, weights: jax.Array, params: SimParams, *, episodes: int, seed: int
 ) -> float:
     """Mean undiscounted return under r = w·phi(s') of the greedy policy on `episodes` random roads of
-    `seed`: what a session compares its chunk networks by (`DQNConfig.validation_episodes`). A
-    collision ends an episode, so it forfeits the rest of the episode's reward."""
-    return float(jnp.mean(_greedy_returns(q, weights, jax.random.key(seed), params, episodes)))
+    `seed`. A collision ends an episode, so it forfeits the rest of the episode's reward."""
+    return greedy_validation(q, weights, params, episodes=episodes, seed=seed).mean_return
 
 
 class Evaluation(NamedTuple):

@@ -4,8 +4,8 @@ A *session* is `config.total_steps` env steps (rounded up to whole chunks of `co
 `total_steps / n_envs` vector steps, and an update round every `train_frequency` of them. Python runs
 the compiled chunk (see `irldrive.rl.loop`) once per chunk and, between chunks, streams the metrics,
 advances the progress bar and writes the checkpoint. Once epsilon has decayed it also scores each
-chunk's greedy policy on seeded validation roads (the mean return under w) and keeps the best
-network as the session's result (`TrainResult.q_network`; `DQNConfig.validation_episodes`), while
+chunk's greedy policy on seeded validation roads (the share of episodes without a collision, then
+the mean return under w; `DQNConfig.validation_metric`) and keeps the best network as the session's result (`TrainResult.q_network`; `DQNConfig.validation_episodes`), while
 training continues from the last one. The reward weights are an array argument of the compiled
 chunk, so the IRL loop's repeated calls (new w, same config) compile nothing new.
 
@@ -42,7 +42,13 @@ from irldrive.rl.config import DQNConfig
 from irldrive.rl.loop import chunk_function
 from irldrive.rl.monitor import MetricsLog, chunk_record
 from irldrive.rl.network import QNetwork
-from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE, Q_NETWORK_FILE, mean_greedy_return
+from irldrive.rl.policy import (
+    CHECKPOINT_DIR,
+    CHECKPOINT_FILE,
+    Q_NETWORK_FILE,
+    ValidationScore,
+    greedy_validation,
+)
 from irldrive.rl.state import TrainState, continue_session, init_train_state
 from irldrive.sim.params import SimParams
 
@@ -62,7 +68,7 @@ class TrainResult:
     def q_network(self) -> QNetwork:
         """The session's result: the validation-best online network (`DQNConfig.validation_episodes`),
         or the last one when no chunk was validated."""
-        return self.state.best_online if bool(np.isfinite(self.state.best_score)) else self.state.online
+        return self.state.best_online if bool(np.isfinite(self.state.best_score).all()) else self.state.online
 
 
 def _check_network(q: QNetwork, config: DQNConfig, params: SimParams, what: str) -> None:
@@ -170,7 +176,7 @@ def train(
             new_state, m = chunk(state, w, budget_arr)
             jax.block_until_ready(new_state)
             seconds = time.perf_counter() - t0
-            state, validation = _validate(new_state, w, config, train_params, budget)
+            state, scores, kept = _validate(_average(new_state, config), w, config, train_params, budget)
             n_chunks += 1
             record = chunk_record(
                 m,
@@ -180,7 +186,7 @@ def train(
                 seconds=seconds,
                 wall=time.perf_counter() - start,
             )
-            record["validation_return"] = validation
+            record.update(_validation_record(scores, kept))
             if int(state.step) >= budget or n_chunks % config.checkpoint_every == 0:
                 checkpoint(state)
             records.append(record)
@@ -202,20 +208,53 @@ def train(
     return result
 
 
+def _average(state: TrainState, config: DQNConfig) -> TrainState:
+    """Blend the chunk's online network into the running average (`DQNConfig.snapshot_average`)."""
+    a = config.snapshot_average
+    if a == 0.0:
+        return state
+    average = jax.tree.map(lambda m, o: (1.0 - a) * m + a * o, state.average_online, state.online)
+    return state._replace(average_online=average)
+
+
 def _validate(
     state: TrainState, w: jax.Array, config: DQNConfig, params: SimParams, budget: int
-) -> tuple[TrainState, float | None]:
-    """After a chunk: if it is validated (`DQNConfig.validates_at`), the greedy policy's mean return on
-    the validation roads, and the state with the online network kept as the best if it beats the best
-    so far (ties keep the later one). Returns (state, the return or None)."""
+) -> tuple[TrainState, dict[str, ValidationScore], str | None]:
+    """After a chunk: if it is validated (`DQNConfig.validates_at`), score the online network and (with
+    `snapshot_average`) the average of the chunk networks on the validation roads, and keep the one of
+    them that is at least as good as the best so far (`DQNConfig.validation_metric`; ties keep the
+    later one, the average after the online network). Returns (state, the scores by candidate name,
+    "online" or "average" if one of this chunk's networks became the best, else None)."""
     if not config.validates_at(int(state.step), budget):
-        return state, None
-    score = mean_greedy_return(
-        state.online, w, params, episodes=config.validation_episodes, seed=config.validation_seed
-    )
-    if score >= float(state.best_score):
-        state = state._replace(best_online=state.online, best_score=jnp.float32(score))
-    return state, score
+        return state, {}, None
+    candidates = {"online": state.online}
+    if config.snapshot_average > 0:
+        candidates["average"] = state.average_online
+    scores: dict[str, ValidationScore] = {}
+    kept = None
+    for name, network in candidates.items():
+        score = greedy_validation(
+            network, w, params, episodes=config.validation_episodes, seed=config.validation_seed
+        )
+        scores[name] = score
+        safety = score.collision_free if config.validation_metric == "collisions" else 0.0
+        key = np.asarray([safety, score.mean_return], np.float32)
+        if tuple(key) >= tuple(np.asarray(state.best_score)):
+            state = state._replace(best_online=network, best_score=jnp.asarray(key))
+            kept = name
+    return state, scores, kept
+
+
+def _validation_record(scores: dict[str, ValidationScore], kept: str | None) -> dict[str, Any]:
+    """The metrics.jsonl fields of a chunk's validation (None where the chunk was not validated)."""
+    online, average = scores.get("online"), scores.get("average")
+    return {
+        "validation_return": None if online is None else online.mean_return,
+        "validation_collision_free": None if online is None else online.collision_free,
+        "average_validation_return": None if average is None else average.mean_return,
+        "average_validation_collision_free": None if average is None else average.collision_free,
+        "validation_best": kept,  # the network the session keeps so far: "online", "average" or None
+    }
 
 
 class _Bar:

@@ -46,10 +46,16 @@ class TrainState(NamedTuple):
     """() int32: vector steps done in this session."""
     n_updates: jax.Array
     """() int32: gradient updates done in this session."""
+    average_online: QNetwork
+    """The running average of this session's chunk networks (`DQNConfig.snapshot_average`): after
+    each chunk, average <- (1 - a) average + a online; the online network at the session's start."""
     best_online: QNetwork
-    """The online network of this session's best validation return so far (the session's result)."""
+    """The network of this session's best validation score so far, the online or the average one (the
+    session's result)."""
     best_score: jax.Array
-    """() float32: that validation return; -inf until a chunk was validated in this session."""
+    """(2,) float32: that network's validation score as (collision-free share, mean return), compared
+    lexicographically (the share is 0 for every network under `validation_metric = "return"`);
+    -inf until a chunk was validated in this session."""
 
 
 def init_train_state(
@@ -80,19 +86,22 @@ def init_train_state(
         key=k_run,
         step=jnp.int32(0),
         n_updates=jnp.int32(0),
+        average_online=jax.tree.map(jnp.copy, online),
         best_online=jax.tree.map(jnp.copy, online),
-        best_score=jnp.float32(-jnp.inf),
+        best_score=jnp.full(2, -jnp.inf, jnp.float32),
     )
 
 
 def continue_session(state: TrainState) -> TrainState:
     """The warm start of a new session (a new IRL iteration "updates the DQN"): keep the networks,
     optimizer, replay and roads; restart the session's counters (so epsilon decays again and the budget
-    counts afresh) with a new key drawn from the old one; the validation-best network starts afresh."""
+    counts afresh) with a new key drawn from the old one; the average and the validation-best network
+    start afresh from the online network."""
     return state._replace(
         key=jax.random.split(state.key)[0],
         step=jnp.int32(0),
         n_updates=jnp.int32(0),
-        best_online=state.online,  # a new reward: earlier validation returns do not compare
-        best_score=jnp.float32(-jnp.inf),
+        average_online=state.online,  # a new reward: the average restarts from the network it keeps
+        best_online=state.online,  # ... and earlier validation scores do not compare
+        best_score=jnp.full(2, -jnp.inf, jnp.float32),
     )
