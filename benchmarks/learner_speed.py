@@ -133,7 +133,8 @@ def irldrive_speed(
         tau=1.0,
         prioritized_replay=False,
         huber_delta=1.0,
-        validation_episodes=0,  # SB3 keeps its last network too
+        validation_episodes=0,  # SB3 keeps its last network too (and averages none)
+        snapshot_average=0.0,
         dense_training_traffic=False,  # SB3 trains on the Gymnasium env's own traffic
         total_steps=steps,
         chunk_steps=min(steps, 20_000),
