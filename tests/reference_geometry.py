@@ -60,10 +60,13 @@ def ray_distance(
     road_width: float,
     boxes: list[list[tuple[float, float]]],
     max_distance: float,
+    *,
+    walls: bool = True,
 ) -> float:
-    """Distance to the first wall (lines y=0, y=road_width) or polygon outline, capped at max_distance."""
+    """Distance to the first wall (lines y=0, y=road_width; unless `walls` is False) or polygon
+    outline, capped at max_distance."""
     best = max_distance
-    for wall_y in (0.0, road_width):
+    for wall_y in (0.0, road_width) if walls else ():
         t = ray_segment(ox, oy, angle, (-1e6, wall_y), (1e6, wall_y))
         if t is not None:
             best = min(best, t)

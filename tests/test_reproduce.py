@@ -19,6 +19,20 @@ def test_paper_config_spells_out_the_defaults() -> None:
     assert load_experiment(ROOT / "configs" / "paper.toml") == ExperimentConfig()
 
 
+def test_typed_sensors_config_is_the_paper_config_with_rays_that_see_cars_or_walls() -> None:
+    import dataclasses
+
+    typed = load_experiment(ROOT / "configs" / "typed_sensors.toml")
+    paper = ExperimentConfig()
+    assert typed.sim.n_features == 416
+    assert typed.sim.sensor_angles_deg == paper.sim.sensor_angles_deg * 2
+    assert typed.sim.sensor_targets == ("cars",) * 13 + ("walls",) * 13
+    plain_sim = dataclasses.replace(
+        typed.sim, n_sensors=13, sensor_angles_deg=paper.sim.sensor_angles_deg, sensor_targets=()
+    )
+    assert dataclasses.replace(typed, name=paper.name, sim=plain_sim) == paper
+
+
 def test_overriding_one_field_keeps_the_experiments_other_defaults(tmp_path: Path) -> None:
     # The experiment's [dqn] differs from DQNConfig's defaults (4 updates, 5-step targets): setting
     # one field, from --set or from a partial [dqn] table, must not reset the others to DQNConfig's.

@@ -64,6 +64,46 @@ def test_readings_match_reference_geometry(state: SimState) -> None:
     np.testing.assert_allclose(got, expected, atol=1e-4, rtol=0)
 
 
+TYPED = SimParams(
+    n_sensors=26,
+    sensor_angles_deg=P.sensor_angles_deg * 2,
+    sensor_targets=("cars",) * 13 + ("walls",) * 13,
+)
+
+
+@given(road_states())
+def test_sensors_blind_to_walls_or_cars_match_reference_geometry(state: SimState) -> None:
+    """A "cars" sensor reads the reference distance with the walls taken away, a "walls" sensor the
+    one with the cars taken away, and the paper's sensor at the same angle the smaller of the two."""
+    ox, oy, heading = float(state.ego_x), float(state.ego_y), float(state.ego_heading)
+    boxes = [
+        rectangle_corners(float(x), P.lane_centre(int(lane)), 0.0, P.car_length, P.car_width)
+        for x, lane, on in zip(state.car_x, state.car_lane, state.car_active, strict=True)
+        if bool(on)
+    ]
+    _, graze = reference_readings(state)
+    assume(graze > 1e-3)
+    cars = [
+        ray_distance(ox, oy, heading + a, P.road_width, boxes, P.sensor_range, walls=False)
+        for a in P.sensor_angles
+    ]
+    walls = [ray_distance(ox, oy, heading + a, P.road_width, [], P.sensor_range) for a in P.sensor_angles]
+    got = np.asarray(_distances(state, TYPED), np.float64)
+    np.testing.assert_allclose(got, cars + walls, atol=1e-4, rtol=0)
+    both = np.asarray(_distances(state, P), np.float64)
+    np.testing.assert_allclose(both, np.minimum(got[:13], got[13:]), atol=1e-4, rtol=0)
+
+
+def test_sensor_targets_are_checked() -> None:
+    import pytest
+
+    with pytest.raises(ValueError, match="sensor_targets has 2 entries but n_sensors is 13"):
+        SimParams(sensor_targets=("cars", "walls"))
+    with pytest.raises(ValueError, match="expected each of 'all', 'cars', 'walls', got 'trees'"):
+        SimParams(sensor_targets=("trees",) * 13)
+    assert SimParams.from_dict(TYPED.to_dict()) == TYPED and TYPED.n_features == 416
+
+
 def test_empty_road_centre_lane_readings() -> None:
     state = SimState(
         ego_x=jnp.float32(0),

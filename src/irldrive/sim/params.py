@@ -14,6 +14,10 @@ DEFAULT_SENSOR_ANGLES_DEG: tuple[float, ...] = (
 )  # fmt: skip
 
 
+SENSOR_TARGETS = ("all", "cars", "walls")
+"""What a sensor's ray may stop at (`SimParams.sensor_targets`)."""
+
+
 @dataclass(frozen=True)
 class SimParams:
     """Geometry, dynamics, traffic and sensing of the highway. Units: metres, seconds, radians.
@@ -36,6 +40,11 @@ class SimParams:
     """Number of ray sensors; must equal len(sensor_angles_deg)."""
     sensor_angles_deg: tuple[float, ...] = DEFAULT_SENSOR_ANGLES_DEG
     """Angle of each sensor relative to the car's heading (degrees, positive = left)."""
+    sensor_targets: tuple[str, ...] = ()
+    """What each sensor's ray stops at: "all" (the first wall or car: the paper's sensors), "cars" or
+    "walls" (a ray that meets none within range reads the full range). Empty (the default): every
+    sensor "all". With the 13 angles twice, the first 13 "cars" and the last 13 "walls" (26 sensors,
+    416 features), the features tell a car from a wall, which the paper's do not."""
     car_length: float = 4.5
     """Length of every car (m)."""
     car_width: float = 1.8
@@ -104,6 +113,18 @@ class SimParams:
                 f"SimParams.sensor_angles_deg has {len(self.sensor_angles_deg)} angles but "
                 f"n_sensors is {self.n_sensors}"
             )
+        if not isinstance(self.sensor_targets, tuple):
+            object.__setattr__(self, "sensor_targets", tuple(self.sensor_targets))
+        if self.sensor_targets and len(self.sensor_targets) != self.n_sensors:
+            raise ValueError(
+                f"SimParams.sensor_targets has {len(self.sensor_targets)} entries but n_sensors is "
+                f"{self.n_sensors} (or leave it empty: every sensor sees walls and cars)"
+            )
+        bad = [t for t in self.sensor_targets if t not in SENSOR_TARGETS]
+        if bad:
+            raise ValueError(
+                f"SimParams.sensor_targets: expected each of {', '.join(map(repr, SENSOR_TARGETS))}, got {bad[0]!r}"
+            )
         if any(not math.isfinite(a) or abs(a) > 180 for a in self.sensor_angles_deg):
             raise ValueError("SimParams.sensor_angles_deg must hold finite angles in [-180, 180]")
         if not (isinstance(self.max_cars, int) and 0 <= self.max_cars <= self.n_lanes - 1):
@@ -158,6 +179,10 @@ class SimParams:
         """Length of the binary feature vector phi: n_sensors * n_bins = 208 by default."""
         return self.n_sensors * self.n_bins
 
+    def sensor_target(self, k: int) -> str:
+        """What sensor k's ray stops at: "all", "cars" or "walls" (`sensor_targets`)."""
+        return self.sensor_targets[k] if self.sensor_targets else "all"
+
     @property
     def sensor_angles(self) -> tuple[float, ...]:
         """Sensor angles relative to the heading (rad)."""
@@ -187,4 +212,9 @@ class SimParams:
         kwargs = dict(data)
         if "sensor_angles_deg" in kwargs:
             kwargs["sensor_angles_deg"] = tuple(float(a) for a in kwargs["sensor_angles_deg"])  # type: ignore[attr-defined]
+        if "sensor_targets" in kwargs:
+            targets = kwargs["sensor_targets"]
+            if not isinstance(targets, list | tuple):
+                raise ValueError(f"{where}: sensor_targets must be a list of strings, got {targets!r}")
+            kwargs["sensor_targets"] = tuple(targets)
         return cls(**kwargs)  # type: ignore[arg-type]

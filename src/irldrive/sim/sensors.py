@@ -21,7 +21,8 @@ from irldrive.sim.traffic import car_y
 
 def sensor_distances(state: SimState, params: SimParams) -> jax.Array:
     """(n_sensors,) float32 readings (m): distance from the agent's centre to the first wall or car
-    outline along each sensor ray, params.sensor_range if none lies within range."""
+    outline along each sensor ray (of those it sees: `SimParams.sensor_targets`),
+    params.sensor_range if none lies within range."""
     # Written per ray and per car, unrolled (both counts are small and static), so that every array
     # op has the shape of one road and XLA fuses each ray into one loop over the roads. Ray directions
     # come from the angle-addition formulas: one sine and cosine of the heading in all. The per-road
@@ -40,11 +41,15 @@ def sensor_distances(state: SimState, params: SimParams) -> jax.Array:
     r = params.sensor_range
     half_l, half_w = params.car_length / 2, params.car_width / 2
     readings = []
-    for angle in params.sensor_angles:
+    for k, angle in enumerate(params.sensor_angles):
         ca, sa = math.cos(angle), math.sin(angle)
         dx, dy = ch * ca - sh * sa, sh * ca + ch * sa
-        nearest = ray_walls_distance_dir(ego_y, dy, params.road_width, r)
-        for i in range(params.max_cars):
+        target = params.sensor_target(k)  # static: a sensor blind to walls or cars skips them
+        if target == "cars":
+            nearest = jnp.full_like(ego_y, r)
+        else:
+            nearest = ray_walls_distance_dir(ego_y, dy, params.road_width, r)
+        for i in range(params.max_cars if target != "walls" else 0):
             to_car = ray_box_distance_dir(ego_x, ego_y, dx, dy, car_x[i], car_ys[i], half_l, half_w, r)
             nearest = jnp.minimum(nearest, jnp.where(car_active[i], to_car, r))
         readings.append(nearest)
