@@ -230,7 +230,7 @@ action is a jump, so expert and agent are compared on equal terms, not with a sm
 
 Feature expectations are (1 - gamma) sum_t gamma^t phi(s_t), gamma = {config.dqn.gamma}, over the same
 held-out scenarios for expert and agent. Largest cell: ours {cells.max():.3f}, the paper's {paper.max():.3f}.
-The full 13 x 16 table is in evaluation.json (`feature_gaps`) and table1.csv holds these cells.
+The full {config.sim.n_sensors} x {config.sim.n_bins} table is in evaluation.json (`feature_gaps`) and table1.csv holds these cells.
 
 {table1_markdown(cells, paper)}
 
