@@ -64,3 +64,11 @@ def test_boundaries_walls_and_near_cars_pay_less_than_a_free_lane_centre(lane: i
     # that side reads the car under 7.2 m
     beside, turn = (lane + 1, 0.3) if lane < P.n_lanes - 1 else (lane - 1, -0.3)
     assert _reward(centre, cars=((beside, 8.0),), heading=turn) < _reward(centre, heading=turn)
+
+
+@pytest.mark.parametrize("lane", [0, 1, 2])
+def test_a_lane_centre_pays_more_than_0_6_m_off_it(lane: int) -> None:
+    """The 15-degree sensors' centring bonus: 0.6 m to either side of a lane centre, on an empty road
+    and at heading 0, pays less than the centre itself."""
+    centre = P.lane_centre(lane)
+    assert _reward(centre - 0.6) < _reward(centre) and _reward(centre + 0.6) < _reward(centre)

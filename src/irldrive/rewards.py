@@ -12,6 +12,8 @@ bin (sensors and bins not named weigh 0):
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +24,11 @@ from irldrive.sim.params import SimParams
 
 NEAR_AHEAD = 7.2
 """Obstacles nearer than this (m) ahead, or on the sensors 15 degrees off ahead, cost the most."""
+
+CENTRING = 0.2
+"""What a lane centre earns through the sensors 15 degrees off ahead (split between those of them
+that read a wall from it): the bins they read from a lane centre at heading 0 are about 0.6 m of
+lateral offset wide, the only centring the features can see."""
 
 
 def handmade_weights(params: SimParams) -> np.ndarray:
@@ -36,7 +43,10 @@ def handmade_weights(params: SimParams) -> np.ndarray:
       (the steeper ones read the wall under 2.4 m from a lane centre, so they carry no such penalty:
       it would push the car off the outer lanes);
     - the side sensors (90 degrees): readings in the bins of a lane centre's distances to the walls
-      (2, 6, 10 m with the default road) earn +0.3, the bins of lane boundaries cost -0.3.
+      (2, 6, 10 m with the default road) earn +0.3, the bins of lane boundaries cost -0.3;
+    - centring: the bin each 15-degree sensor reads from a lane centre at heading 0, where it reads a
+      wall within range, earns CENTRING divided by the number of such sensors of that lane centre
+      (the outer lanes read one wall, the middle lane both), so that every lane centre earns the same.
     Every lane centre of an empty road earns the same. Returns (n_features,) float32 with unit L2 norm.
 
     Until 2026-12-17 the sensors within 30 degrees of ahead also earned +0.5 at the bin they read from
@@ -44,8 +54,10 @@ def handmade_weights(params: SimParams) -> np.ndarray:
     in the next lane hides that wall reading, so an outer lane earned it more often than the middle
     one, and the DQN learned to pass two lanes over; without it, and with the wider near band, the
     DQN's collision-free share over training seeds 0-19 rose from 96.9% to 98.1% (400,000 env steps,
-    default traffic; README). Nothing here pays for the last metre of centring within a lane (the
-    side sensors' 2.4 m bins cannot see it): the DQN keeps to its lane, often 0.3-0.5 m off centre.
+    default traffic; README). Without any centring term (until later that day) the DQN kept to its
+    lane but often 0.3-0.5 m off centre (78.7% of the time within 0.5 m of a lane centre, seeds 0-19
+    at 800,000 env steps); the balanced 0.2 of the 15-degree sensors brings that to 97.2% at the same
+    collision-free share (99.1% against 99.2%; README).
     """
     w = np.zeros((params.n_sensors, params.n_bins), np.float64)
     angles = np.asarray(params.sensor_angles_deg)
@@ -72,8 +84,28 @@ def handmade_weights(params: SimParams) -> np.ndarray:
             w[k, :n_near] = -1.0
         elif abs(a) <= 45.0:
             w[k, 0] = -1.0
+    _add_centring(w, angles, params, bin_of)
     flat = w.reshape(-1)
     return (flat / np.linalg.norm(flat)).astype(np.float32)
+
+
+def _add_centring(
+    w: np.ndarray, angles: np.ndarray, params: SimParams, bin_of: Callable[[float], int]
+) -> None:
+    """Add the centring bonus of `handmade_weights` to w (n_sensors, n_bins), in place."""
+    range_ = params.sensor_range
+    for lane in range(params.n_lanes):
+        y = params.lane_centre(lane)
+        reads: list[tuple[int, int]] = []  # (sensor, bin) of the 15-degree rays that meet a wall
+        for k, a in enumerate(angles):
+            if abs(abs(a) - 15.0) > 1e-6:
+                continue
+            to_wall = y if a < 0 else params.road_width - y  # negative angles look right, at y = 0
+            reading = to_wall / math.sin(math.radians(abs(a)))
+            if reading < range_:
+                reads.append((k, bin_of(reading)))
+        for k, b in reads:
+            w[k, b] += CENTRING / len(reads)
 
 
 def check_weights(w: np.ndarray, params: SimParams, *, source: str) -> np.ndarray:

@@ -32,7 +32,8 @@ class DQNConfig:
     result then the online network of the highest validation return) a mean of 98.9% collision-free
     over seeds 0-19 (sd 0.4, 98.1-99.6%, 10 of 20 seeds at 99% or more), against 98.4% (sd 0.5, 1 of
     20) with 400,000, the earlier default; training takes twice as long (~32 s). With today's choice
-    of the result (`validation_metric`, `snapshot_average`) 99.2% (sd 0.4, 98.6-100%, 14 of 20)."""
+    of the result (`validation_metric`, `snapshot_average`) 99.2% (sd 0.4, 98.6-100%, 14 of 20);
+    with the hand-made reward's centring term (today's) 99.1% (sd 0.3, 98.5-99.7%, 14 of 20)."""
     learning_starts: int = 5_000
     """Transitions in the replay before the first update."""
     train_frequency: int = 1
@@ -125,7 +126,7 @@ class DQNConfig:
     (average <- (1 - a) average + a online, after every chunk; the weights themselves are averaged,
     as in stochastic weight averaging); each validated chunk scores both the online network and the
     average, and the best of all is the result. 0: only the online networks are candidates. On the
-    hand-made reward (the same 20 sessions either way, 1,000 test episodes each, 2026-12-17): a mean
+    hand-made reward before its centring term (the same 20 sessions either way, 1,000 test episodes each, 2026-12-17): a mean
     of 99.2% collision-free (14 of 20 seeds at 99% or more) against 99.0% (10 of 20) with 0; a weight
     of 0.15 gave 99.1% against 0.3's 99.3% on seeds 0-9."""
     validation_seed: int = 777
@@ -136,7 +137,7 @@ class DQNConfig:
     return. A collision ends the episode (it is part of the MDP, not of the reward), so the second
     reads no more than the first does; it matters because a reward w·phi can pay a risky driver more
     than a safe one (the hand-made reward does: see the README). With the online networks only, on
-    the hand-made reward (the same 20 sessions, 2026-12-17): 99.0% collision-free against 98.9% by
+    the hand-made reward before its centring term (the same 20 sessions, 2026-12-17): 99.0% collision-free against 98.9% by
     the return alone; by 1,000 validation roads instead of 200, 99.1% (40% slower)."""
     seed: int = 0
     """Seed of the network's initial weights, the roads and the exploration."""
