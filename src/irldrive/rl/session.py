@@ -4,9 +4,11 @@ A *session* is `config.total_steps` env steps (rounded up to whole chunks of `co
 `total_steps / n_envs` vector steps, and an update round every `train_frequency` of them. Python runs
 the compiled chunk (see `irldrive.rl.loop`) once per chunk and, between chunks, streams the metrics,
 advances the progress bar and writes the checkpoint. Once epsilon has decayed it also scores each
-chunk's greedy policy on seeded validation roads (the share of episodes without a collision, then
-the mean return under w; `DQNConfig.validation_metric`) and keeps the best network as the session's result (`TrainResult.q_network`; `DQNConfig.validation_episodes`), while
-training continues from the last one. The reward weights are an array argument of the compiled
+chunk's online network and the running average of the chunk networks on seeded validation roads
+(the share of episodes without a collision, then the mean return under w;
+`DQNConfig.validation_metric`, `DQNConfig.snapshot_average`) and keeps the best network as the
+session's result (`TrainResult.q_network`; `DQNConfig.validation_episodes`), while training
+continues from the last online one. The reward weights are an array argument of the compiled
 chunk, so the IRL loop's repeated calls (new w, same config) compile nothing new.
 
 For the IRL loop: `train(config, w, params, init=previous.state)` continues the previous learner (its
@@ -66,8 +68,8 @@ class TrainResult:
 
     @property
     def q_network(self) -> QNetwork:
-        """The session's result: the validation-best online network (`DQNConfig.validation_episodes`),
-        or the last one when no chunk was validated."""
+        """The session's result: the validation-best network, online or averaged
+        (`DQNConfig.validation_episodes`), or the last online one when no chunk was validated."""
         return self.state.best_online if bool(np.isfinite(self.state.best_score).all()) else self.state.online
 
 
