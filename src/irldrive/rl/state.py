@@ -75,7 +75,7 @@ def init_train_state(
     obs = jax.vmap(lambda s: observe(s, params))(env)
     return TrainState(
         online=online,
-        target=jax.tree.map(jnp.copy, online),  # distinct buffers: the loop donates the state
+        target=jax.tree.map(jnp.copy, online),  # distinct buffers from the online network
         opt_state=adam_init(online),
         replay=replay_init(config.buffer_size, params.n_sensors),
         priorities=priorities_init(config.buffer_size),
