@@ -34,19 +34,11 @@ from irldrive.experts.scripted import ScriptedStyle
 from irldrive.rl.config import DQNConfig
 from irldrive.sim.params import SimParams
 
-IRL_DQN = DQNConfig(
-    gradient_steps=4,
-    n_step=5,
-    target_update_interval=250,
-    tau=1.0,
-    dense_training_traffic=False,
-    validation_metric="return",
-    snapshot_average=0.0,
-)
+IRL_DQN = DQNConfig(gradient_steps=4, n_step=5, target_update_interval=250, tau=1.0).for_given_mdp()
 """The IRL step's DQN: 4 updates per iteration, 5-step targets, a hard target copy every 250 updates,
 trained in the demonstrations' own traffic and choosing its chunk network by the return under w
-alone: Algorithm 1's RL step solves the MDP whose feature expectations it matches, for the reward
-it is given. With DQNConfig's choice instead (the fewest validation collisions first, the average of
+alone (`DQNConfig.for_given_mdp`): Algorithm 1's RL step solves the MDP whose feature expectations
+it matches, for the reward it is given. With DQNConfig's choice instead (the fewest validation collisions first, the average of
 the chunk networks a candidate: `--set dqn.validation_metric=collisions --set
 dqn.snapshot_average=0.3`, seeds 0-4 as below, 2026-12-17) the final agent collided in
 9.0/7.5/4.5/8.0/6.5% (mean 7.1% against 9.4%) with largest Table 1 gaps 0.156/0.519/0.468/0.162/

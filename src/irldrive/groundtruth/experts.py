@@ -74,15 +74,7 @@ class ExpertSelection:
                 raise ValueError(f"ExpertSelection.{name} must be an integer >= 1, got {value!r}")
 
 
-EXPERT_DQN = DQNConfig(
-    total_steps=2_000_000,
-    n_step=1,
-    target_update_interval=250,
-    tau=1.0,
-    dense_training_traffic=False,
-    validation_metric="return",
-    snapshot_average=0.0,
-)
+EXPERT_DQN = DQNConfig(total_steps=2_000_000, n_step=1, target_update_interval=250, tau=1.0).for_given_mdp()
 """Each session: 2M env steps (62.5k updates); with the default three seeds, 6M steps in all. 1-step
 targets, a hard target copy every 250 updates and the simulator's own traffic (as the IRL step, so
 that the expert is the best driver for w* in the MDP the learners solve) and the session's online

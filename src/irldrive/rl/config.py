@@ -228,6 +228,16 @@ class DQNConfig:
             return params
         return dataclasses.replace(params, spawn_probability=1.0)
 
+    def for_given_mdp(self) -> DQNConfig:
+        """This config without `irldrive train`'s two departures from solving the MDP and reward it is
+        given: dense training traffic (`dense_training_traffic`) and choosing the session's network by
+        validation collisions first, among online and averaged ones (`validation_metric`,
+        `snapshot_average`). The IRL loop's RL step and the ground-truth experts use it: Algorithm 1's
+        RL step is to solve the MDP whose feature expectations it matches, for the reward it is given."""
+        return dataclasses.replace(
+            self, dense_training_traffic=False, validation_metric="return", snapshot_average=0.0
+        )
+
     @property
     def chunk_iterations(self) -> int:
         """Vector steps per compiled chunk."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -120,32 +121,7 @@ def plot_learning_curve(
     ax_r.plot(steps, [r["episode_return"] for r in rows], color="tab:blue", label="training episodes")
     validated = [r for r in records if r.get("validation_return") is not None]
     if validated:
-        ax_r.plot(
-            [r["env_steps"] for r in validated],
-            [r["validation_return"] for r in validated],
-            color="tab:green",
-            marker=".",
-            label="greedy, validation roads",
-        )
-        best = _session_result(validated)
-        if best.get("average_validation_return") is not None:
-            ax_r.plot(
-                [r["env_steps"] for r in validated],
-                [r["average_validation_return"] for r in validated],
-                color="tab:olive",
-                marker=".",
-                linestyle=":",
-                label="average of the chunk networks",
-            )
-        ax_r.scatter(
-            [best["env_steps"]],
-            [best[_RETURN_OF[best.get("validation_best") or "online"]]],
-            s=120,
-            facecolors="none",
-            edgecolors="black",
-            label="the session's result",
-            zorder=3,
-        )
+        _plot_candidates(ax_r, validated, "return", lambda v: v)
         ax_r.legend(loc="lower right")
     ax_r.set_ylabel("mean episode return\n(sum of w·phi)")
     ax_r.grid(alpha=0.3)
@@ -166,49 +142,54 @@ def plot_learning_curve(
     atomic_write_bytes(path, buf.getvalue())
 
 
-def _plot_validation_collisions(ax: Any, checked: list[dict[str, Any]]) -> None:
-    """The share of validation episodes that ended in a collision, in percent (the online network and,
-    where recorded, the average of the chunk networks), the session's result ringed."""
-    steps = [r["env_steps"] for r in checked]
-    ax.plot(
-        steps,
-        [100 * (1 - r["validation_collision_free"]) for r in checked],
-        color="tab:green",
-        marker=".",
-        label="greedy, validation roads",
-    )
-    averaged = [r for r in checked if r.get("average_validation_collision_free") is not None]
-    if averaged:
-        ax.plot(
-            [r["env_steps"] for r in averaged],
-            [100 * (1 - r["average_validation_collision_free"]) for r in averaged],
-            color="tab:olive",
-            marker=".",
-            linestyle=":",
-            label="average of the chunk networks",
-        )
-    best = _session_result(checked)
-    key = (
-        "average_validation_collision_free"
-        if best.get("validation_best") == "average"
-        else "validation_collision_free"
-    )
+# Per candidate network of a validated chunk: its metrics.jsonl fields and how its line is drawn.
+_CANDIDATES = {
+    "online": (
+        {"return": "validation_return", "collision_free": "validation_collision_free"},
+        {"color": "tab:green", "label": "greedy, validation roads"},
+    ),
+    "average": (
+        {"return": "average_validation_return", "collision_free": "average_validation_collision_free"},
+        {"color": "tab:olive", "linestyle": ":", "label": "average of the chunk networks"},
+    ),
+}
+
+
+def _plot_candidates(
+    ax: Any, records: list[dict[str, Any]], metric: str, value: Callable[[float], float]
+) -> None:
+    """One line per candidate network recorded in `records` (validated chunks) of `value(metric)`,
+    and a ring at the network the session kept."""
+    for fields, style in _CANDIDATES.values():
+        shown = [r for r in records if r.get(fields[metric]) is not None]
+        if shown:
+            ax.plot(
+                [r["env_steps"] for r in shown],
+                [value(r[fields[metric]]) for r in shown],
+                marker=".",
+                **style,
+            )
+    best = _session_result(records)
+    kept_field = _CANDIDATES[best.get("validation_best") or "online"][0][metric]
     ax.scatter(
         [best["env_steps"]],
-        [100 * (1 - best[key])],
+        [value(best[kept_field])],
         s=120,
         facecolors="none",
         edgecolors="black",
         label="the session's result",
         zorder=3,
     )
+
+
+def _plot_validation_collisions(ax: Any, checked: list[dict[str, Any]]) -> None:
+    """The share of validation episodes that ended in a collision, in percent (the online network and,
+    where recorded, the average of the chunk networks), the session's result ringed."""
+    _plot_candidates(ax, checked, "collision_free", lambda v: 100 * (1 - v))
     ax.set_ylim(bottom=0)
     ax.set_ylabel("validation episodes\nwith a collision (%)")
     ax.legend(loc="upper right")
     ax.grid(alpha=0.3)
-
-
-_RETURN_OF = {"online": "validation_return", "average": "average_validation_return"}
 
 
 def _session_result(validated: list[dict[str, Any]]) -> dict[str, Any]:

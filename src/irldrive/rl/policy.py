@@ -80,14 +80,6 @@ def greedy_validation(
     )
 
 
-def mean_greedy_return(
-    q: QNetwork, weights: jax.Array, params: SimParams, *, episodes: int, seed: int
-) -> float:
-    """Mean undiscounted return under r = w·phi(s') of the greedy policy on `episodes` random roads of
-    `seed`. A collision ends an episode, so it forfeits the rest of the episode's reward."""
-    return greedy_validation(q, weights, params, episodes=episodes, seed=seed).mean_return
-
-
 class Evaluation(NamedTuple):
     """Greedy episodes from seeded random initial roads."""
 
