@@ -123,6 +123,7 @@ def test_other_settings_in_the_same_out_are_refused(quick_run, capsys, monkeypat
         (["--reward", "missing.toml"], "no such reward file"),
         (["--set", "irl.no_such_field=1"], "no_such_field"),
         (["--set", "expert.gamma=0.9"], "expert.gamma"),
+        (["--set", "final.retrain=true"], "final.retrain must be false"),
     ],
 )
 def test_bad_input_is_one_line_before_any_training(args, message, tmp_path, capsys, monkeypatch) -> None:  # type: ignore[no-untyped-def]
@@ -168,6 +169,7 @@ def test_config_keeps_the_experts_defaults_and_rejects_bad_sections(tmp_path) ->
     assert bench.expert == dataclasses.replace(experts.EXPERT_DQN, seed=4)
     assert bench.expert_selection == experts.EXPERT_SELECTION
     assert bench.bc.epochs == 3 and config.irl.iterations == 2
+    assert not config.final.retrain  # methods are scored by the loop's own final policy
     path = tmp_path / "c.toml"
     path.write_text("[bc]\nepochs = 0\n")
     with pytest.raises(UserError, match=r"c\.toml"):

@@ -67,7 +67,7 @@ def fake(monkeypatch: pytest.MonkeyPatch) -> FakeRL:
 def _config(**irl: Any):  # type: ignore[no-untyped-def]
     sets = [f"irl.{k}={json.dumps(v)}" for k, v in irl.items()] + ["dqn.n_envs=4", "dqn.buffer_size=100"]
     sets += ["dqn.learning_starts=20", "dqn.batch_size=8", "dqn.chunk_steps=40", "irl.mu_episodes=2"]
-    return load_experiment(None, sets)
+    return load_experiment(None, [*sets, "final.retrain=false"])  # the loop alone (test_final_agent)
 
 
 def test_runs_the_iteration_limit_with_projection_updates(fake: FakeRL, tmp_path: Path) -> None:

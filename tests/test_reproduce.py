@@ -69,12 +69,35 @@ def test_reproduce_quick_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert np.asarray(ev["table1_gaps"]).shape == (8, 7)
     report = (out / "report.md").read_text()
     assert "Table 1" in report and "figures/scenarios.png" in report
+    # The final agent: a DQN trained on the final weights, evaluated with the loop's policy beside it.
+    final = out / "final"
+    np.testing.assert_array_equal(
+        np.load(final / "weights.npy"), np.load(out / "iterations" / "02" / "weights.npy")
+    )
+    assert (out / "q_network.npz").read_bytes() == (final / "rl" / "q_network.npz").read_bytes()
+    assert ev["final_policy"]["retrained"] and ev["final_policy"]["retrain_env_steps"] == 1600
+    assert set(ev["loop_agent"]) >= {"collision_rate", "max_table1_gap", "lane_keeping"}
+    assert "the loop's policy" in report and "figures/final_learning_curve.png" in report
+    assert (out / "figures" / "final_learning_curve.png").stat().st_size > 10_000
     # Running it again continues the finished run: no new training, same numbers.
     assert main(["reproduce", "--quick", "--out", str(out), "--no-progress"]) == 0
     assert json.loads((out / "evaluation.json").read_text())["agent"] == ev["agent"]
     # A different configuration is refused rather than mixed into the run.
     assert main(["reproduce", "--quick", "--out", str(out), "--set", "irl.iterations=3"]) == 2
     assert "differs" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("setting", ["irl.final_policy=mixture", "irl.method=mwal"])
+def test_retraining_a_mixture_is_refused_in_one_line(
+    setting: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["reproduce", "--set", setting, "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "final.retrain" in err
+    assert not (tmp_path / "r" / "demos.npz").exists()
+    # ... and runs with the loop's own final policy as the agent
+    config = load_experiment(None, [setting, "final.retrain=false"])
+    assert not config.final.retrain
 
 
 def test_a_config_typo_is_one_line_before_any_work(

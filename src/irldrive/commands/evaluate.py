@@ -1,9 +1,12 @@
-"""`irldrive evaluate`: the final policy and the expert on held-out scenarios, side by side."""
+"""`irldrive evaluate`: the final agent (and the loop's own final policy, when the agent was retrained)
+and the expert on held-out scenarios, side by side."""
 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from rich.console import Console
 from rich.table import Table
@@ -28,18 +31,30 @@ def _f(v: float, pct: bool = False) -> str:
 
 def run(args: argparse.Namespace) -> int:
     ev = evaluate_run(args.run_dir)
-    a, e = ev["agent"], ev["expert"]
+    columns = {"agent": ev["agent"]}
+    if ev["loop_agent"] is not None:  # final.retrain: the loop's own final policy beside the agent
+        columns["the loop's policy"] = ev["loop_agent"]
+    columns["expert"] = ev["expert"]
     table = Table(title=f"{ev['episodes']} held-out scenarios")
-    for col in ("metric", "agent", "expert"):
+    for col in ("metric", *columns):
         table.add_column(col)
-    table.add_row("collision rate", _f(a["collision_rate"], True), _f(e["collision_rate"], True))
-    sight = lambda r: "{lost_from_view}/{car_collisions}".format(**r["collision_sight"])  # noqa: E731
-    table.add_row(f"car collisions after losing the car >= {LOST_SECONDS:g} s", sight(a), sight(e))
-    table.add_row("lane keeping (within 0.5 m)", _f(a["lane_keeping"], True), _f(e["lane_keeping"], True))
-    table.add_row("mean |lane offset| (m)", _f(a["mean_abs_lane_offset"]), _f(e["mean_abs_lane_offset"]))
-    table.add_row("RMS lateral jerk (m/s^3)", _f(a["rms_lateral_jerk"]), _f(e["rms_lateral_jerk"]))
-    table.add_row("max lateral jerk (m/s^3)", _f(a["max_lateral_jerk"]), _f(e["max_lateral_jerk"]))
-    table.add_row("max Table 1 gap (paper 0.209)", _f(a["max_table1_gap"]), "-")
+
+    def row(label: str, cell: Callable[[dict[str, Any]], str]) -> None:
+        table.add_row(label, *(cell(r) for r in columns.values()))
+
+    row("collision rate", lambda r: _f(r["collision_rate"], True))
+    row(
+        f"car collisions after losing the car >= {LOST_SECONDS:g} s",
+        lambda r: "{lost_from_view}/{car_collisions}".format(**r["collision_sight"]),
+    )
+    row("lane keeping (within 0.5 m)", lambda r: _f(r["lane_keeping"], True))
+    row("mean |lane offset| (m)", lambda r: _f(r["mean_abs_lane_offset"]))
+    row("RMS lateral jerk (m/s^3)", lambda r: _f(r["rms_lateral_jerk"]))
+    row("max lateral jerk (m/s^3)", lambda r: _f(r["max_lateral_jerk"]))
+    row(
+        f"max Table 1 gap (paper {ev['paper_max_table1_gap']:.3f})",
+        lambda r: "-" if r is ev["expert"] else _f(r["max_table1_gap"]),
+    )
     Console().print(table)
     print(f"wrote {Path(args.run_dir) / EVALUATION_FILE}, table1.md, table1.csv")
     return 0

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from irldrive.commands.common import add_config_arguments, prepare_run_dir
 from irldrive.irl.demos import expert_feature_expectations
+from irldrive.irl.final_agent import train_final_agent
 from irldrive.irl.loop import run_irl
 
 
@@ -14,7 +15,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p = sub.add_parser(
         "irl",
         help="learn a reward from demonstrations (projection or max-margin IRL with a DQN)",
-        description="Run the IRL loop; writes runs/<name>/ (see the README). Resumable with --resume.",
+        description="Run the IRL loop, then train the final agent on the final weights (final.retrain); "
+        "writes runs/<name>/ (see the README). Resumable with --resume.",
     )
     p.add_argument(
         "--demos", type=Path, required=True, help="demonstrations file (.npz from `irldrive demos`)"
@@ -30,5 +32,8 @@ def run(args: argparse.Namespace) -> int:
     config = prepare_run_dir(args.out, args.config, args.set, resume=args.resume)
     mu_e = expert_feature_expectations(args.demos, config)
     history = run_irl(config, mu_e, args.out, resume=args.resume, progress=not args.no_progress)
-    print(f"IRL done: {history.done} iterations, t = {history.ts[-1]:.4f}; run in {args.out}")
+    print(f"IRL done: {history.done} iterations, t = {history.ts[-1]:.4f}")
+    if config.final.retrain:
+        train_final_agent(config, history, args.out, progress=not args.no_progress)
+    print(f"run in {args.out}")
     return 0

@@ -1,7 +1,7 @@
 """`irldrive reproduce`: the paper's experiment end to end (what `make reproduce` runs).
 
-Generates the demonstrations, runs IRL, evaluates the final policy against the expert and writes the
-report, all into one run directory. Running it again continues the same run (a finished run is only
+Generates the demonstrations, runs IRL, trains the final agent on the final weights (`final.retrain`),
+evaluates it against the expert and writes the report, all into one run directory. Running it again continues the same run (a finished run is only
 evaluated and reported again); a different configuration needs another --out. `--quick` does the same
 on tiny settings in well under a minute (the test suite runs it).
 """
@@ -9,33 +9,48 @@ on tiny settings in well under a minute (the test suite runs it).
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 from irldrive.commands.common import add_config_arguments, prepare_run_dir
+from irldrive.config import to_dict
 from irldrive.data.trajectories import Trajectories
 from irldrive.eval.evaluate import evaluate_run
 from irldrive.eval.report import write_report
-from irldrive.experiment import ExperimentConfig
+from irldrive.experiment import IRL_DQN, ExperimentConfig
 from irldrive.experts.generate import scripted_demonstrations
 from irldrive.irl.demos import expert_feature_expectations
+from irldrive.irl.final_agent import train_final_agent
 from irldrive.irl.loop import run_irl
+from irldrive.rl.config import DQNConfig
 
 DEMOS_FILE = "demos.npz"
 
+_QUICK_DQN = {
+    "n_envs": 8,
+    "buffer_size": 4000,
+    "learning_starts": 400,
+    "batch_size": 32,
+    "chunk_steps": 800,
+}
+# The final agent's quick DQN is the IRL step's (its pins over DQNConfig's defaults and the sizes
+# above), so that both share one compiled training chunk; its budget is two RL steps'.
+_QUICK_FINAL_DQN = {
+    **{k: v for k, v in to_dict(IRL_DQN).items() if to_dict(DQNConfig())[k] != v},
+    **_QUICK_DQN,
+    "total_steps": 1600,
+}
 QUICK_OVERRIDES: tuple[str, ...] = (
     "name=quick",
     "demos.episodes=8",
-    "dqn.n_envs=8",
-    "dqn.buffer_size=4000",
-    "dqn.learning_starts=400",
-    "dqn.batch_size=32",
-    "dqn.chunk_steps=800",
+    *(f"dqn.{k}={v}" for k, v in _QUICK_DQN.items()),
     "irl.iterations=2",
     "irl.rl_iterations=200",
     "irl.mu_episodes=16",
     "eval.episodes=16",
     "eval.figure_iterations=[1, 2]",
     "eval.figure_steps=40",
+    *(f"final.dqn.{k}={json.dumps(v)}" for k, v in _QUICK_FINAL_DQN.items()),
 )
 """--quick: every stage, on settings small enough for the test suite."""
 
@@ -76,15 +91,27 @@ def reproduce(
         f"[2/4] IRL: {config.irl.method}, {config.irl.iterations} iterations of {config.irl.rl_iterations} DQN iterations"
     )
     mu_e = expert_feature_expectations(demos, config)
-    run_irl(config, mu_e, out, resume=resume, progress=progress)
-    print(f"[3/4] evaluation on {config.eval.episodes} held-out scenarios")
+    history = run_irl(config, mu_e, out, resume=resume, progress=progress)
+    if config.final.retrain:
+        print(
+            f"[3/4] the final agent: a DQN trained on the final weights ({config.final.dqn.total_steps:,} env steps)"
+        )
+        train_final_agent(config, history, out, progress=progress)
+    else:
+        print("[3/4] the final agent: the loop's final policy (final.retrain = false)")
+    print(f"[4/4] evaluation on {config.eval.episodes} held-out scenarios, figures and report")
     ev = evaluate_run(out)
     a, e = ev["agent"], ev["expert"]
     print(
         f"      collisions: agent {a['collision_rate']:.1%}, expert {e['collision_rate']:.1%}; "
         f"max Table 1 gap {a['max_table1_gap']:.3f} (paper {ev['paper_max_table1_gap']:.3f})"
     )
-    print("[4/4] figures and report")
+    if ev["loop_agent"] is not None:
+        lp = ev["loop_agent"]
+        print(
+            f"      the loop's own final policy: collisions {lp['collision_rate']:.1%}, "
+            f"max Table 1 gap {lp['max_table1_gap']:.3f}"
+        )
     return config, write_report(out)
 
 

@@ -3,7 +3,9 @@
 Both drive the same `eval.episodes` random initial roads (seed `eval.seed`, distinct from the demos'
 and the loop's) with the same traffic stream. A mixed final policy (irl.final_policy = "mixture") is
 evaluated exactly by linearity: every component drives all scenarios and each figure is the
-lambda-weighted mean of the components' figures.
+lambda-weighted mean of the components' figures. With `final.retrain` the agent is the DQN trained on
+the final weights (`irldrive.irl.final_agent`) and the loop's own final policy is evaluated beside it
+(`loop_agent`).
 """
 
 from __future__ import annotations
@@ -23,7 +25,8 @@ from irldrive.eval.table1 import gap_table, paper_table1, table1_cells, table1_c
 from irldrive.experiment import ExperimentConfig, load_experiment
 from irldrive.experts.scripted import scripted_policy
 from irldrive.io import atomic_write_text
-from irldrive.irl.loop import STATE_FILE, IRLHistory, final_choice, load_iteration_network
+from irldrive.irl.final_agent import Agent, final_agent, loop_agent
+from irldrive.irl.loop import STATE_FILE, IRLHistory, final_choice
 from irldrive.rl.policy import rollout_greedy
 from irldrive.sim.collision_kinds import batch_collision_kinds
 from irldrive.sim.collision_sight import StruckCarViews, sight_of, struck_car_views
@@ -131,27 +134,31 @@ def evaluate_run(out: Path) -> dict[str, Any]:
     )
     expert = driving_metrics(expert_batch, config)
 
-    choice = final_choice(config, history)
-    records, mus = [], []
-    main_component = max(choice, key=lambda k: choice[k])
-    for i in choice:
-        batch = rollout_greedy(load_iteration_network(run.out, i), key, initial, config.sim)
-        views = struck_car_views(batch, config.sim)  # once, for the metrics and the figure
-        records.append(driving_metrics(batch, config, views=views))
-        if i == main_component:
-            write_collisions_figure(batch, config.sim, run.out / COLLISIONS_FIGURE, views=views)
-        mus.append(
-            np.asarray(
-                feature_expectations_from_batch(
-                    batch, gamma=gamma, n_bins=config.sim.n_bins, absorbing=absorbing
-                )[0],
-                np.float64,
+    def drive(agent: Agent, figure: Path | None) -> tuple[dict[str, Any], np.ndarray]:
+        """The metrics and mu of a policy (one network, or a mixture by linearity), on these roads."""
+        records, mus = [], []
+        main_component = max(range(len(agent)), key=lambda c: agent[c][1])
+        for c, (network, _) in enumerate(agent):
+            batch = rollout_greedy(network, key, initial, config.sim)
+            views = struck_car_views(batch, config.sim)  # once, for the metrics and the figure
+            records.append(driving_metrics(batch, config, views=views))
+            if figure is not None and c == main_component:
+                write_collisions_figure(batch, config.sim, figure, views=views)
+            mu, _ = feature_expectations_from_batch(
+                batch, gamma=gamma, n_bins=config.sim.n_bins, absorbing=absorbing
             )
-        )
-    lam = list(choice.values())
-    agent = _mix(records, lam)
-    mu_a = np.tensordot(np.asarray(lam), np.stack(mus), axes=1)
+            mus.append(np.asarray(mu, np.float64))
+        lam = [p for _, p in agent]
+        return _mix(records, lam), np.tensordot(np.asarray(lam), np.stack(mus), axes=1)
+
     mu_e = np.asarray(mu_e_jax, np.float64)
+    agent, mu_a = drive(final_agent(config, history, run.out), run.out / COLLISIONS_FIGURE)
+    loop: dict[str, Any] | None = None
+    if config.final.retrain:  # the loop's own final policy, beside the retrained agent
+        loop, mu_loop = drive(loop_agent(config, history, run.out), None)
+        loop_gaps = gap_table(mu_e, mu_loop, n_bins=config.sim.n_bins)
+        loop["max_table1_gap"] = float(table1_cells(loop_gaps).max())
+        loop["max_feature_gap"] = float(loop_gaps.max())
 
     gaps = gap_table(mu_e, mu_a, n_bins=config.sim.n_bins)
     cells = table1_cells(gaps)
@@ -164,7 +171,9 @@ def evaluate_run(out: Path) -> dict[str, Any]:
         "seed": config.eval.seed,
         "final_policy": {
             "rule": config.irl.final_policy,
-            "iterations": {str(k): v for k, v in choice.items()},
+            "iterations": {str(k): v for k, v in final_choice(config, history).items()},
+            "retrained": config.final.retrain,
+            "retrain_env_steps": config.final.dqn.total_steps if config.final.retrain else 0,
         },
         "irl_iterations_done": history.done,
         "t_final": history.ts[-1],
@@ -182,6 +191,7 @@ def evaluate_run(out: Path) -> dict[str, Any]:
                 "max_table1_gap",
             )
         },
+        "loop_agent": loop,
         "max_feature_gap": float(gaps.max()),
         "max_feature_gap_at": [int(v) for v in np.unravel_index(int(np.argmax(gaps)), gaps.shape)],
         "paper_max_table1_gap": float(paper.max()),

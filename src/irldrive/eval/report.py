@@ -17,8 +17,10 @@ from irldrive.eval.table1 import paper_table1, table1_markdown
 from irldrive.experiment import experiment_to_dict
 from irldrive.experts.scripted import scripted_policy
 from irldrive.io import atomic_write_text
+from irldrive.irl.final_agent import FINAL_DIR
 from irldrive.irl.loop import final_choice, iteration_dir, load_iteration_network
 from irldrive.render.drawing import new_figure, save_figure
+from irldrive.rl.monitor import METRICS_FILE, plot_learning_curve, read_metrics
 from irldrive.rl.policy import rollout_greedy
 from irldrive.sim.collision_sight import LOST_SECONDS
 from irldrive.sim.rollout import EpisodeBatch, rollout_episodes
@@ -68,6 +70,14 @@ def make_figures(run: RunData) -> dict[str, Path]:
         config.sim, SCENARIO_NAMES, expert, agents, figs / "scenarios.png", descriptions=SCENARIO_DESCRIPTIONS
     )
     paths["learning_curves"] = learning_curves_figure(out, history.done, figs / "learning_curves.png")
+    final_log = out / FINAL_DIR / "rl" / METRICS_FILE
+    if config.final.retrain and final_log.exists():
+        paths["final_learning_curve"] = figs / "final_learning_curve.png"
+        plot_learning_curve(
+            read_metrics(final_log),
+            paths["final_learning_curve"],
+            title=f"the final agent: a DQN on r = w({best})·phi",
+        )
     return paths
 
 
@@ -191,6 +201,80 @@ def write_report(out: Path) -> Path:
         for i in range(len(history.ts))
     )
     rel = {k: p.relative_to(run.out).as_posix() for k, p in figs.items()}
+    lp = ev.get("loop_agent")
+    final_log = run.out / FINAL_DIR / "rl" / METRICS_FILE
+    final_records = read_metrics(final_log) if final_log.exists() else []
+    trained_in = f" (trained in {final_records[-1]['wall_seconds']:.0f} s)" if final_records else ""
+    if config.final.retrain:
+        final_line = (
+            f"The agent evaluated below: a fresh DQN trained on r = w({best})·phi for "
+            f"{config.final.dqn.total_steps:,} env steps with `irldrive train`'s defaults{trained_in} (`[final]`; the paper: "
+            '"we trained the DQN using the rewards computed by the final weights"); the loop\'s own final '
+            "policy is shown beside it.\n"
+        )
+        final_curve = (
+            f"\n![the final agent's learning curve]({rel['final_learning_curve']})\n"
+            if "final_learning_curve" in rel
+            else ""
+        )
+    else:
+        final_line, final_curve = (
+            "The agent evaluated below is the loop's final policy (`final.retrain = false`).\n",
+            "",
+        )
+
+    def row(
+        label: str, key: str, pct: bool = False, paper_cell: str = "n/a", agent_cell: str | None = None
+    ) -> str:
+        cells = [agent_cell if agent_cell is not None else _fmt(a[key], pct)]
+        if lp is not None:
+            cells.append(_fmt(lp[key], pct))
+        return f"| {label} | {' | '.join(cells)} | {_fmt(e[key], pct)} | {paper_cell} |"
+
+    def lanes(r: dict[str, Any]) -> str:
+        return ", ".join(_fmt(v, True) for v in r["time_per_lane"])
+
+    def kinds_of(r: dict[str, Any]) -> str:
+        return " / ".join(str(v) for v in r.get("collisions_by_kind", {}).values())
+
+    loop_header = " the loop's policy |" if lp is not None else ""
+    loop_rule = "---|" if lp is not None else ""
+    driving = "\n".join(
+        [
+            f"| metric | agent |{loop_header} expert | paper (agent) |",
+            f"|---|---|{loop_rule}---|---|",
+            row(
+                "collision rate",
+                "collision_rate",
+                True,
+                "0%",
+                agent_cell=f"{_fmt(a['collision_rate'], True)} (95% CI {_fmt(a['collision_rate_ci95'][0], True)}-"
+                f"{_fmt(a['collision_rate_ci95'][1], True)})",
+            ),
+            f"| collisions by kind (wall / car ahead / beside / unseen behind the centre) | {kinds_of(a)} |"
+            + (f" {kinds_of(lp)} |" if lp is not None else "")
+            + f" {kinds_of(e)} | n/a |",
+            row(
+                f"lane keeping: share within {config.eval.lane_tolerance} m of a lane centre, outside lane changes",
+                "lane_keeping",
+                True,
+                '"maintaining its position in the lane"',
+            ),
+            row("mean abs lateral offset outside lane changes (m)", "mean_abs_lane_offset"),
+            row("lane changes per episode", "lane_changes_per_episode"),
+            f"| time per lane (0 = right) | {lanes(a)} |"
+            + (f" {lanes(lp)} |" if lp is not None else "")
+            + f" {lanes(e)} | n/a |",
+            row("RMS lateral jerk (m/s^3)", "rms_lateral_jerk", paper_cell='"close to the expert\'s"'),
+            row("max lateral jerk (m/s^3)", "max_lateral_jerk"),
+            row("mean episode length (steps)", "mean_episode_length"),
+            row(
+                "largest Table 1 gap (sensors 0-6, bins 0-7)",
+                "max_table1_gap",
+                paper_cell=f"{paper.max():.3f}",
+            ),
+        ]
+    )
     collisions = (
         "\n## The last 10 s before the first collisions with a car\n\n"
         "Thick blue: the car struck while some sensor saw it; dotted grey: while none did.\n\n"
@@ -202,8 +286,9 @@ def write_report(out: Path) -> Path:
 
 Projection-based IRL with a DQN (Sharifzadeh et al. 2016, Algorithm 1), method `{config.irl.method}`,
 {history.done} IRL iterations of {config.irl.rl_iterations} DQN iterations ({config.rl_steps} env steps) each,
-{config.demos.episodes} scripted demonstrations. Final policy: `{config.irl.final_policy}` ->
+{config.demos.episodes} scripted demonstrations. The loop's final policy: `{config.irl.final_policy}` ->
 {", ".join(f"iteration {k} ({v:.2f})" for k, v in choice.items())}. IRL wall time {total_seconds:.0f} s.
+{final_line}
 
 ## Where this run differs from the paper
 
@@ -211,17 +296,7 @@ Projection-based IRL with a DQN (Sharifzadeh et al. 2016, Algorithm 1), method `
 
 ## Driving on {ev["episodes"]} held-out scenarios (seed {ev["seed"]})
 
-| metric | agent | expert | paper (agent) |
-|---|---|---|---|
-| collision rate | {_fmt(a["collision_rate"], True)} (95% CI {_fmt(a["collision_rate_ci95"][0], True)}-{_fmt(a["collision_rate_ci95"][1], True)}) | {_fmt(e["collision_rate"], True)} | 0% |
-| collisions by kind (wall / car ahead / beside / unseen behind the centre) | {" / ".join(str(v) for v in a.get("collisions_by_kind", {}).values())} | {" / ".join(str(v) for v in e.get("collisions_by_kind", {}).values())} | n/a |
-| lane keeping: share within {config.eval.lane_tolerance} m of a lane centre, outside lane changes | {_fmt(a["lane_keeping"], True)} | {_fmt(e["lane_keeping"], True)} | "maintaining its position in the lane" |
-| mean abs lateral offset outside lane changes (m) | {_fmt(a["mean_abs_lane_offset"])} | {_fmt(e["mean_abs_lane_offset"])} | n/a |
-| lane changes per episode | {_fmt(a["lane_changes_per_episode"])} | {_fmt(e["lane_changes_per_episode"])} | n/a |
-| time per lane (0 = right) | {", ".join(_fmt(v, True) for v in a["time_per_lane"])} | {", ".join(_fmt(v, True) for v in e["time_per_lane"])} | n/a |
-| RMS lateral jerk (m/s^3) | {_fmt(a["rms_lateral_jerk"])} | {_fmt(e["rms_lateral_jerk"])} | "close to the expert's" |
-| max lateral jerk (m/s^3) | {_fmt(a["max_lateral_jerk"])} | {_fmt(e["max_lateral_jerk"])} | n/a |
-| mean episode length (steps) | {_fmt(a["mean_episode_length"])} | {_fmt(e["mean_episode_length"])} | n/a |
+{driving}
 
 Jerk is that of the lateral acceleration speed x yaw rate; with three steering angles every change of
 action is a jump, so expert and agent are compared on equal terms, not with a smooth driver.
@@ -255,7 +330,7 @@ Sensor 0's weight against distance: rank correlation {pattern["sensor0_rank_corr
 ![margin]({rel["margin"]})
 
 ![learning curves]({rel["learning_curves"]})
-{collisions}
+{final_curve}{collisions}
 ## Configuration
 
 ```toml

@@ -160,6 +160,8 @@ def load_config(
     data = apply_overrides(data, list(overrides))
     where = str(path) if path is not None else "config"
     own = {k: data.pop(k) for k in OWN_SECTIONS if k in data}
+    # Methods are scored by the loop's own final policy at the loop's budget (as the DQN on w*).
+    data = merge_tables({"final": {"retrain": False}}, data)
     # Unset fields of the expert's sections keep the experts module's defaults, not DQNConfig's.
     own["expert"] = {**to_dict(EXPERT_DQN), **_table(own.get("expert", {}), f"{where}.expert")}
     own["expert_selection"] = {
@@ -168,6 +170,11 @@ def load_config(
     }
     config = from_dict(ExperimentConfig, data, where=where)
     bench = from_dict(BenchmarkConfig, own, where=where)
+    if config.final.retrain:
+        raise UserError(
+            f"{where}: final.retrain must be false here: benchmark-irl scores each method's own final "
+            "policy at the loop's budget, as it does the DQN on w*"
+        )
     if bench.expert.gamma != config.dqn.gamma:
         raise UserError(
             f"{where}: expert.gamma ({bench.expert.gamma}) differs from dqn.gamma ({config.dqn.gamma}); "
