@@ -1,9 +1,10 @@
 """`irldrive reproduce`: the paper's experiment end to end (what `make reproduce` runs).
 
 Generates the demonstrations, runs IRL, trains the final agent on the final weights (`final.retrain`),
-evaluates it against the expert and writes the report, all into one run directory. Running it again continues the same run (a finished run is only
-evaluated and reported again); a different configuration needs another --out. `--quick` does the same
-on tiny settings in well under a minute (the test suite runs it).
+evaluates it against the expert and writes the report, all into one run directory. Running it again
+continues the same run (a finished run is only evaluated and reported again); a different
+configuration needs another --out. `--quick` does the same on tiny settings in well under a minute
+(the test suite runs it).
 """
 
 from __future__ import annotations
