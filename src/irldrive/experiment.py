@@ -97,10 +97,10 @@ class IRLConfig:
     mu_episodes: int = 256
     """Rollouts of each greedy policy to estimate its feature expectations mu(i)."""
     final_policy: Literal["last", "closest", "mixture"] = "last"
-    """Which policy the loop returns: the last one (the paper: "we trained the DQN using the rewards
-    computed by the final weights"), the one whose mu is nearest mu_E (Abbeel & Ng),
-    or their mixture with the weights of the nearest convex combination (evaluated exactly through
-    the linearity of expectations over the component policies)."""
+    """Which policy the loop returns, and whose reward the final agent trains on (`[final]`): the last
+    one (the paper), the one whose mu is nearest mu_E (Abbeel & Ng), or their mixture with the
+    weights of the nearest convex combination (evaluated exactly through the linearity of
+    expectations over the component policies; no single reward, so `final.retrain = false`)."""
     seed: int = 1
     """Seed of pi(0), the RL steps and the rollouts for mu(i) (the demos use their own)."""
     reward_shift: Literal["none", "nonnegative"] = "none"
