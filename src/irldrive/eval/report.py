@@ -123,6 +123,75 @@ def _fmt(v: Any, pct: bool = False) -> str:
     return f"{100 * v:.1f}%" if pct else f"{v:.3f}"
 
 
+def _final_agent_text(run: RunData, best: int, rel: dict[str, str]) -> tuple[str, str]:
+    """The report's sentence on what the evaluated agent is, and its learning curve's image line."""
+    if not run.config.final.retrain:
+        return "The agent evaluated below is the loop's final policy (`final.retrain = false`).\n", ""
+    log = run.out / FINAL_DIR / "rl" / METRICS_FILE
+    records = read_metrics(log) if log.exists() else []
+    trained_in = f" (trained in {records[-1]['wall_seconds']:.0f} s)" if records else ""
+    line = (
+        f"The agent evaluated below: a fresh DQN trained on r = w({best})·phi for "
+        f"{run.config.final.dqn.total_steps:,} env steps with `irldrive train`'s defaults{trained_in} "
+        '(`[final]`; the paper: "we trained the DQN using the rewards computed by the final weights"); '
+        "the loop's own final policy is shown beside it.\n"
+    )
+    curve = rel.get("final_learning_curve")
+    return line, (f"\n![the final agent's learning curve]({curve})\n" if curve else "")
+
+
+def driving_table(
+    agent: dict[str, Any], loop: dict[str, Any] | None, expert: dict[str, Any], *, lane_tolerance: float
+) -> str:
+    """The report's Markdown table of driving metrics: the agent, the loop's own final policy (when
+    the agent was retrained), the expert and the paper's words."""
+    columns = [agent, expert] if loop is None else [agent, loop, expert]
+
+    def row(label: str, cell: Any, paper: str = "n/a") -> str:
+        return f"| {label} | {' | '.join(cell(r) for r in columns)} | {paper} |"
+
+    def metric(key: str, pct: bool = False) -> Any:
+        return lambda r: _fmt(r[key], pct)
+
+    def collisions(r: dict[str, Any]) -> str:
+        low, high = r["collision_rate_ci95"]
+        ci = f" (95% CI {_fmt(low, True)}-{_fmt(high, True)})" if r is agent else ""
+        return _fmt(r["collision_rate"], True) + ci
+
+    header = (
+        "| metric | agent |"
+        + (" the loop's policy |" if loop is not None else "")
+        + " expert | paper (agent) |"
+    )
+    return "\n".join(
+        [
+            header,
+            "|---|" + "---|" * (len(columns) + 1),
+            row("collision rate", collisions, "0%"),
+            row(
+                "collisions by kind (wall / car ahead / beside / unseen behind the centre)",
+                lambda r: " / ".join(str(v) for v in r.get("collisions_by_kind", {}).values()),
+            ),
+            row(
+                f"lane keeping: share within {lane_tolerance} m of a lane centre, outside lane changes",
+                metric("lane_keeping", True),
+                '"maintaining its position in the lane"',
+            ),
+            row("mean abs lateral offset outside lane changes (m)", metric("mean_abs_lane_offset")),
+            row("lane changes per episode", metric("lane_changes_per_episode")),
+            row("time per lane (0 = right)", lambda r: ", ".join(_fmt(v, True) for v in r["time_per_lane"])),
+            row("RMS lateral jerk (m/s^3)", metric("rms_lateral_jerk"), '"close to the expert\'s"'),
+            row("max lateral jerk (m/s^3)", metric("max_lateral_jerk")),
+            row("mean episode length (steps)", metric("mean_episode_length")),
+            row(
+                "largest Table 1 gap (sensors 0-6, bins 0-7)",
+                lambda r: "-" if r is expert else _fmt(r["max_table1_gap"]),
+                f"{paper_table1().max():.3f}",
+            ),
+        ]
+    )
+
+
 def write_report(out: Path) -> Path:
     """Figures and report.md for an evaluated run; returns the report's path."""
     run = load_run(out)
@@ -201,80 +270,8 @@ def write_report(out: Path) -> Path:
         for i in range(len(history.ts))
     )
     rel = {k: p.relative_to(run.out).as_posix() for k, p in figs.items()}
-    lp = ev.get("loop_agent")
-    final_log = run.out / FINAL_DIR / "rl" / METRICS_FILE
-    final_records = read_metrics(final_log) if final_log.exists() else []
-    trained_in = f" (trained in {final_records[-1]['wall_seconds']:.0f} s)" if final_records else ""
-    if config.final.retrain:
-        final_line = (
-            f"The agent evaluated below: a fresh DQN trained on r = w({best})·phi for "
-            f"{config.final.dqn.total_steps:,} env steps with `irldrive train`'s defaults{trained_in} (`[final]`; the paper: "
-            '"we trained the DQN using the rewards computed by the final weights"); the loop\'s own final '
-            "policy is shown beside it.\n"
-        )
-        final_curve = (
-            f"\n![the final agent's learning curve]({rel['final_learning_curve']})\n"
-            if "final_learning_curve" in rel
-            else ""
-        )
-    else:
-        final_line, final_curve = (
-            "The agent evaluated below is the loop's final policy (`final.retrain = false`).\n",
-            "",
-        )
-
-    def row(
-        label: str, key: str, pct: bool = False, paper_cell: str = "n/a", agent_cell: str | None = None
-    ) -> str:
-        cells = [agent_cell if agent_cell is not None else _fmt(a[key], pct)]
-        if lp is not None:
-            cells.append(_fmt(lp[key], pct))
-        return f"| {label} | {' | '.join(cells)} | {_fmt(e[key], pct)} | {paper_cell} |"
-
-    def lanes(r: dict[str, Any]) -> str:
-        return ", ".join(_fmt(v, True) for v in r["time_per_lane"])
-
-    def kinds_of(r: dict[str, Any]) -> str:
-        return " / ".join(str(v) for v in r.get("collisions_by_kind", {}).values())
-
-    loop_header = " the loop's policy |" if lp is not None else ""
-    loop_rule = "---|" if lp is not None else ""
-    driving = "\n".join(
-        [
-            f"| metric | agent |{loop_header} expert | paper (agent) |",
-            f"|---|---|{loop_rule}---|---|",
-            row(
-                "collision rate",
-                "collision_rate",
-                True,
-                "0%",
-                agent_cell=f"{_fmt(a['collision_rate'], True)} (95% CI {_fmt(a['collision_rate_ci95'][0], True)}-"
-                f"{_fmt(a['collision_rate_ci95'][1], True)})",
-            ),
-            f"| collisions by kind (wall / car ahead / beside / unseen behind the centre) | {kinds_of(a)} |"
-            + (f" {kinds_of(lp)} |" if lp is not None else "")
-            + f" {kinds_of(e)} | n/a |",
-            row(
-                f"lane keeping: share within {config.eval.lane_tolerance} m of a lane centre, outside lane changes",
-                "lane_keeping",
-                True,
-                '"maintaining its position in the lane"',
-            ),
-            row("mean abs lateral offset outside lane changes (m)", "mean_abs_lane_offset"),
-            row("lane changes per episode", "lane_changes_per_episode"),
-            f"| time per lane (0 = right) | {lanes(a)} |"
-            + (f" {lanes(lp)} |" if lp is not None else "")
-            + f" {lanes(e)} | n/a |",
-            row("RMS lateral jerk (m/s^3)", "rms_lateral_jerk", paper_cell='"close to the expert\'s"'),
-            row("max lateral jerk (m/s^3)", "max_lateral_jerk"),
-            row("mean episode length (steps)", "mean_episode_length"),
-            row(
-                "largest Table 1 gap (sensors 0-6, bins 0-7)",
-                "max_table1_gap",
-                paper_cell=f"{paper.max():.3f}",
-            ),
-        ]
-    )
+    final_line, final_curve = _final_agent_text(run, best, rel)
+    driving = driving_table(a, ev.get("loop_agent"), e, lane_tolerance=config.eval.lane_tolerance)
     collisions = (
         "\n## The last 10 s before the first collisions with a car\n\n"
         "Thick blue: the car struck while some sensor saw it; dotted grey: while none did.\n\n"
