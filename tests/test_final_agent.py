@@ -123,3 +123,11 @@ def test_the_agent_is_the_loops_policy_without_retraining_and_missing_until_trai
     )
     ((_, p),) = final_agent.final_agent(plain, history, tmp_path)
     assert p == 1.0
+
+
+def test_no_warm_up_process_without_a_compilation_cache(monkeypatch: pytest.MonkeyPatch) -> None:
+    from irldrive import warm_up
+
+    monkeypatch.setenv("IRLDRIVE_JAX_CACHE", "off")
+    assert warm_up.start_warm_up(load_experiment(None, SETS)) is None
+    warm_up.stop(None)  # nothing to stop

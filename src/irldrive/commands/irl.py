@@ -9,6 +9,7 @@ from irldrive.commands.common import add_config_arguments, prepare_run_dir
 from irldrive.irl.demos import expert_feature_expectations
 from irldrive.irl.final_agent import train_final_agent
 from irldrive.irl.loop import run_irl
+from irldrive.warm_up import start_warm_up, stop
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -31,9 +32,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 def run(args: argparse.Namespace) -> int:
     config = prepare_run_dir(args.out, args.config, args.set, resume=args.resume)
     mu_e = expert_feature_expectations(args.demos, config)
-    history = run_irl(config, mu_e, args.out, resume=args.resume, progress=not args.no_progress)
-    print(f"IRL done: {history.done} iterations, t = {history.ts[-1]:.4f}")
-    if config.final.retrain:
-        train_final_agent(config, history, args.out, progress=not args.no_progress)
+    warm_up = start_warm_up(config)  # compiles the final agent's programs meanwhile, on another core
+    try:
+        history = run_irl(config, mu_e, args.out, resume=args.resume, progress=not args.no_progress)
+        print(f"IRL done: {history.done} iterations, t = {history.ts[-1]:.4f}")
+        if config.final.retrain:
+            train_final_agent(config, history, args.out, progress=not args.no_progress)
+    finally:
+        stop(warm_up)
     print(f"run in {args.out}")
     return 0

@@ -24,6 +24,7 @@ from irldrive.irl.demos import expert_feature_expectations
 from irldrive.irl.final_agent import train_final_agent
 from irldrive.irl.loop import run_irl
 from irldrive.rl.config import DQNConfig
+from irldrive.warm_up import start_warm_up, stop
 
 DEMOS_FILE = "demos.npz"
 
@@ -77,6 +78,15 @@ def reproduce(
     """Run every stage into `out`; returns the config and the report's path."""
     resume = (out / "config.toml").exists()  # re-running continues the run (refusing another config)
     config = prepare_run_dir(out, config_path, overrides, resume=resume)
+    warm_up = start_warm_up(config)  # compiles the later stages' programs meanwhile, on another core
+    try:
+        return config, _stages(config, out, resume=resume, progress=progress)
+    finally:
+        stop(warm_up)
+
+
+def _stages(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool) -> Path:
+    """Demonstrations, IRL, the final agent, evaluation and report; returns the report's path."""
     demos = out / DEMOS_FILE
     if not demos.exists():
         print(f"[1/4] {config.demos.episodes} demonstrations of the scripted expert -> {demos}")
@@ -113,7 +123,7 @@ def reproduce(
             f"      the loop's own final policy: collisions {lp['collision_rate']:.1%}, "
             f"max Table 1 gap {lp['max_table1_gap']:.3f}"
         )
-    return config, write_report(out)
+    return write_report(out)
 
 
 def run(args: argparse.Namespace) -> int:
