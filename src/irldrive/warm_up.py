@@ -88,13 +88,12 @@ def _final_agent_programs(config: ExperimentConfig) -> None:
 
 def _evaluation_programs(config: ExperimentConfig) -> None:
     from irldrive.data.feature_expectations import feature_expectations_from_batch
-    from irldrive.eval.evaluate import driving_metrics, held_out_scenarios
+    from irldrive.eval.evaluate import driving_metrics, figure_scenarios, held_out_scenarios
     from irldrive.experts.scripted import scripted_policy
     from irldrive.rl.policy import rollout_greedy
     from irldrive.rl.state import init_train_state
     from irldrive.sim.collision_sight import struck_car_views
     from irldrive.sim.rollout import rollout_episodes
-    from irldrive.sim.scenarios import SCENARIO_NAMES, fixed_scenario, stack_states
 
     network = init_train_state(config.dqn, config.sim).online  # the shapes of every agent's network
     expert = scripted_policy(config.demos.expert, config.sim)
@@ -110,8 +109,7 @@ def _evaluation_programs(config: ExperimentConfig) -> None:
             n_bins=config.sim.n_bins,
             absorbing=config.dqn.absorbing_collisions,
         )
-    figure_roads = stack_states([fixed_scenario(n, config.sim) for n in SCENARIO_NAMES])
-    figure_key = jax.random.key(config.eval.seed + 1)
+    figure_key, figure_roads = figure_scenarios(config)
     rollout_episodes(expert, figure_key, figure_roads, config.sim)
     rollout_greedy(network, figure_key, figure_roads, config.sim)
 

@@ -31,7 +31,7 @@ from irldrive.rl.policy import rollout_greedy
 from irldrive.sim.collision_kinds import batch_collision_kinds
 from irldrive.sim.collision_sight import StruckCarViews, sight_of, struck_car_views
 from irldrive.sim.rollout import EpisodeBatch, rollout_episodes
-from irldrive.sim.scenarios import random_scenarios
+from irldrive.sim.scenarios import SCENARIO_NAMES, fixed_scenario, random_scenarios, stack_states
 from irldrive.sim.state import SimState
 
 EVALUATION_FILE = "evaluation.json"
@@ -66,6 +66,13 @@ def held_out_scenarios(config: ExperimentConfig) -> tuple[jax.Array, SimState]:
     """The rollout key and the initial roads of the evaluation."""
     k_init, k_run = jax.random.split(jax.random.key(config.eval.seed))
     return k_run, random_scenarios(k_init, config.eval.episodes, config.sim)
+
+
+def figure_scenarios(config: ExperimentConfig) -> tuple[jax.Array, SimState]:
+    """The rollout key and the initial roads of Figure 3's four fixed scenarios (SCENARIO_NAMES)."""
+    return jax.random.key(config.eval.seed + 1), stack_states(
+        [fixed_scenario(n, config.sim) for n in SCENARIO_NAMES]
+    )
 
 
 def driving_metrics(

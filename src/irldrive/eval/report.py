@@ -11,20 +11,20 @@ import numpy as np
 import tomli_w
 
 from irldrive.errors import UserError
-from irldrive.eval.evaluate import EVALUATION_FILE, RunData, load_run
+from irldrive.eval.evaluate import EVALUATION_FILE, RunData, figure_scenarios, load_run
 from irldrive.eval.figures import COLLISIONS_FIGURE, margin_figure, scenario_paths_figure, weights_figure
 from irldrive.eval.table1 import paper_table1, table1_markdown
 from irldrive.experiment import experiment_to_dict
 from irldrive.experts.scripted import scripted_policy
 from irldrive.io import atomic_write_text
-from irldrive.irl.final_agent import FINAL_DIR
+from irldrive.irl.final_agent import final_rl_dir
 from irldrive.irl.loop import final_choice, iteration_dir, load_iteration_network
 from irldrive.render.drawing import new_figure, save_figure
 from irldrive.rl.monitor import METRICS_FILE, plot_learning_curve, read_metrics
 from irldrive.rl.policy import rollout_greedy
 from irldrive.sim.collision_sight import LOST_SECONDS
 from irldrive.sim.rollout import EpisodeBatch, rollout_episodes
-from irldrive.sim.scenarios import SCENARIO_DESCRIPTIONS, SCENARIO_NAMES, fixed_scenario, stack_states
+from irldrive.sim.scenarios import SCENARIO_DESCRIPTIONS, SCENARIO_NAMES
 
 PAPER_COLLISION_RATE = 0.0
 
@@ -55,8 +55,7 @@ def make_figures(run: RunData) -> dict[str, Path]:
     paths["weights"] = weights_figure(w_final, config.sim, figs / "weights.png")
     paths["margin"] = margin_figure(history.ts, figs / "margin.png", epsilon=config.irl.epsilon or None)
 
-    initial = stack_states([fixed_scenario(n, config.sim) for n in SCENARIO_NAMES])
-    key = jax.random.key(config.eval.seed + 1)
+    key, initial = figure_scenarios(config)
     steps = config.eval.figure_steps
     expert = _episode_arrays(
         rollout_episodes(scripted_policy(config.demos.expert, config.sim), key, initial, config.sim), steps
@@ -70,7 +69,7 @@ def make_figures(run: RunData) -> dict[str, Path]:
         config.sim, SCENARIO_NAMES, expert, agents, figs / "scenarios.png", descriptions=SCENARIO_DESCRIPTIONS
     )
     paths["learning_curves"] = learning_curves_figure(out, history.done, figs / "learning_curves.png")
-    final_log = out / FINAL_DIR / "rl" / METRICS_FILE
+    final_log = final_rl_dir(out) / METRICS_FILE
     if config.final.retrain and final_log.exists():
         paths["final_learning_curve"] = figs / "final_learning_curve.png"
         plot_learning_curve(
@@ -127,7 +126,7 @@ def _final_agent_text(run: RunData, best: int, rel: dict[str, str]) -> tuple[str
     """The report's sentence on what the evaluated agent is, and its learning curve's image line."""
     if not run.config.final.retrain:
         return "The agent evaluated below is the loop's final policy (`final.retrain = false`).\n", ""
-    log = run.out / FINAL_DIR / "rl" / METRICS_FILE
+    log = final_rl_dir(run.out) / METRICS_FILE
     records = read_metrics(log) if log.exists() else []
     trained_in = f" (trained in {records[-1]['wall_seconds']:.0f} s)" if records else ""
     line = (

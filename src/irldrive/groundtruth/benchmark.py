@@ -60,7 +60,8 @@ from irldrive.groundtruth.score import (
 )
 from irldrive.groundtruth.traffic import harder_traffic
 from irldrive.io import atomic_write_text
-from irldrive.irl.loop import final_choice, load_iteration_network, run_irl
+from irldrive.irl.final_agent import loop_agent
+from irldrive.irl.loop import final_choice, run_irl
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.network import QNetwork
 from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE, rollout_greedy
@@ -453,7 +454,7 @@ class Benchmark:
             irl_config, np.asarray(mu_e, np.float64), irl_dir, resume=True, progress=False, log=log
         )
         choice = final_choice(irl_config, history)
-        parts = [(load_iteration_network(irl_dir, i), p) for i, p in sorted(choice.items())]
+        parts = loop_agent(irl_config, history, irl_dir)
         agent: Agent | Mixture = parts[0][0] if len(parts) == 1 else parts
         extra = {
             "iterations": history.done,

@@ -44,6 +44,12 @@ from irldrive.rl.session import train
 FINAL_DIR = "final"
 """The final agent's folder in a run directory."""
 
+
+def final_rl_dir(out: Path) -> Path:
+    """The final agent's DQN session in run directory `out` (metrics.jsonl, checkpoints/, q_network.npz)."""
+    return Path(out) / FINAL_DIR / "rl"
+
+
 Agent = list[tuple[QNetwork, float]]
 """A policy as its component networks with their probabilities (one network, or a mixture)."""
 
@@ -66,8 +72,7 @@ def train_final_agent(
 ) -> QNetwork:
     """Train (or continue, or read back) the final agent of a finished loop; writes final/ and the
     run's q_network.npz."""
-    folder = Path(out) / FINAL_DIR
-    rl_dir = folder / "rl"
+    rl_dir = final_rl_dir(out)
     network_path = rl_dir / Q_NETWORK_FILE
     i = final_iteration(config, history)
     w = np.load(iteration_dir(out, i) / "weights.npy")
@@ -75,7 +80,7 @@ def train_final_agent(
     if network_path.exists():  # written last, once the session is done
         q = load_q_network(network_path)[0]
     else:
-        atomic_save_npy(folder / "weights.npy", w)
+        atomic_save_npy(rl_dir.parent / "weights.npy", w)
         reward = nonnegative_reward(w, params.n_sensors) if config.irl.reward_shift == "nonnegative" else w
         log(f"final agent: training a fresh DQN on r = w({i})·phi for {dqn.total_steps:,} env steps")
         resume = (rl_dir / CHECKPOINT_DIR / CHECKPOINT_FILE).exists()
@@ -97,7 +102,7 @@ def final_agent(config: ExperimentConfig, history: IRLHistory, out: Path) -> Age
     """The agent the experiment evaluates: the retrained DQN (`final.retrain`) or the loop's policy."""
     if not config.final.retrain:
         return loop_agent(config, history, out)
-    path = Path(out) / FINAL_DIR / "rl" / Q_NETWORK_FILE
+    path = final_rl_dir(out) / Q_NETWORK_FILE
     if not path.exists():
         raise UserError(f"{path}: missing; the final agent is not trained yet (run `irldrive irl --resume`)")
     return [(load_q_network(path)[0], 1.0)]
