@@ -32,7 +32,9 @@ def cache_dir() -> Path | None:
 
 
 def enable_compilation_cache(path: Path | None = None) -> Path | None:
-    """Turn the persistent cache on (programs that took over half a second to compile); returns it."""
+    """Turn the persistent cache on, for every program; returns it. Small programs too: a run still
+    executes some operations one by one (each its own program, compiled once per process in a
+    tenth of a second or so), and reading them back is faster than compiling them again."""
     where = path if path is not None else cache_dir()
     if where is None:
         return None
@@ -41,5 +43,5 @@ def enable_compilation_cache(path: Path | None = None) -> Path | None:
     except OSError:
         return None  # a read-only home: run without the cache rather than fail
     jax.config.update("jax_compilation_cache_dir", str(where))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     return where

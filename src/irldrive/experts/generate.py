@@ -12,6 +12,7 @@ from collections.abc import Callable
 from typing import Any
 
 import jax
+import numpy as np
 
 from irldrive.data.trajectories import Trajectories
 from irldrive.experts.scripted import ScriptedStyle, scripted_policy
@@ -50,7 +51,7 @@ def scripted_demonstrations(
         k_init, k_run = jax.random.split(jax.random.fold_in(key, c))
         batch = rollout_episodes(policy, k_run, random_scenarios(k_init, chunk, params), params)
         n = min(chunk, episodes - c * chunk)
-        batch = jax.tree.map(lambda a, n=n: a[:n], batch)
+        batch = jax.tree.map(lambda a, n=n: np.asarray(a)[:n], batch)  # on the host: no program per leaf
         parts.append(Trajectories.from_episode_batch(batch, params, scripted_source(style), seed))
         if on_chunk is not None:
             on_chunk(n)

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import json
 import zipfile
+from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -35,11 +37,16 @@ def _leaves(tree: Any) -> list[np.ndarray]:
     return [np.asarray(x) for x in jax.tree.leaves(tree)]
 
 
+def _plain(state: TrainState) -> TrainState:
+    """The state with its PRNG key as raw uint32 data (what a file can hold)."""
+    return state._replace(key=jax.random.key_data(state.key))
+
+
 def save_checkpoint(
     path: Path, state: TrainState, *, weights: np.ndarray, config: DQNConfig, params: SimParams
 ) -> None:
     """Write the whole training state atomically to `path` (.npz)."""
-    plain = state._replace(key=jax.random.key_data(state.key))
+    plain = _plain(state)
     meta = {"format": FORMAT, "dqn": to_dict(config), "sim": params.to_dict()}
     arrays = {f"leaf_{i:04d}": leaf for i, leaf in enumerate(_leaves(plain))}
     arrays["weights"] = np.asarray(weights, np.float32)
@@ -70,7 +77,8 @@ def _configs(meta: dict[str, Any], path: Path) -> tuple[DQNConfig, SimParams]:
     return config, params
 
 
-def _check_shapes(path: Path, stored: list[np.ndarray], template: list[np.ndarray], what: str) -> None:
+def _check_shapes(path: Path, stored: list[np.ndarray], template: Sequence[Any], what: str) -> None:
+    """`template`: arrays or `jax.ShapeDtypeStruct`s (only shapes and dtypes are read)."""
     if len(stored) != len(template):
         raise UserError(f"{path}: holds {len(stored)} arrays, but {what} has {len(template)}")
     for i, (s, t) in enumerate(zip(stored, template, strict=True)):
@@ -93,11 +101,10 @@ def load_checkpoint(path: Path, *, config: DQNConfig, params: SimParams) -> tupl
         raise UserError(
             f"{path}: written for {saved_params.n_features} input features, the simulator has {params.n_features}"
         )
-    template = init_train_state(config, params)
-    plain = template._replace(key=jax.random.key_data(template.key))
+    plain = jax.eval_shape(lambda: _plain(init_train_state(config, params)))  # shapes only, no work
     treedef = jax.tree.structure(plain)
     stored = [arrays[f"leaf_{i:04d}"] for i in range(sum(k.startswith("leaf_") for k in arrays))]
-    _check_shapes(path, stored, _leaves(plain), "this run's config (n_envs, buffer_size, network)")
+    _check_shapes(path, stored, jax.tree.leaves(plain), "this run's config (n_envs, buffer_size, network)")
     state = jax.tree.unflatten(treedef, [jax.numpy.asarray(x) for x in stored])
     state = state._replace(key=jax.random.wrap_key_data(state.key))
     return state, arrays["weights"]
@@ -121,14 +128,19 @@ def load_q_network(path: Path) -> tuple[QNetwork, DQNConfig, SimParams]:
     """Read a Q-network written by `save_q_network`; returns (network, its DQN config, its sim params)."""
     meta, arrays = _read_npz(path, NETWORK_FORMAT)
     config, params = _configs(meta, path)
-    template = init_q_network(
+    template = jax.eval_shape(  # shapes only, no work
+        partial(
+            init_q_network,
+            n_features=params.n_features,
+            n_actions=N_ACTIONS,
+            hidden=config.hidden,
+            n_bins=params.n_bins,
+        ),
         jax.random.key(0),
-        n_features=params.n_features,
-        n_actions=N_ACTIONS,
-        hidden=config.hidden,
-        n_bins=params.n_bins,
     )
     stored = [arrays[f"leaf_{i:04d}"] for i in range(len(arrays))]
-    _check_shapes(path, stored, _leaves(template), f"a network of hidden layers {list(config.hidden)}")
+    _check_shapes(
+        path, stored, jax.tree.leaves(template), f"a network of hidden layers {list(config.hidden)}"
+    )
     leaves = [jax.numpy.asarray(x) for x in stored]
     return jax.tree.unflatten(jax.tree.structure(template), leaves), config, params

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -64,6 +65,8 @@ def init_train_state(
     """A fresh session: a new network from config.seed (or `online`, warm), empty replay, fresh roads."""
     k_net, k_env, k_run = jax.random.split(jax.random.key(config.seed) if key is None else key, 3)
     if online is None:
+        # Op by op, outside the program below: compiled, XLA fuses the scaling of the uniform draws
+        # and the weights move by an ulp, which would change every training run's numbers.
         online = init_q_network(
             k_net,
             n_features=params.n_features,
@@ -71,6 +74,15 @@ def init_train_state(
             hidden=config.hidden,
             n_bins=params.n_bins,
         )
+    return _fresh_train_state(online, k_env, k_run, config, params)
+
+
+# One compiled program per config and params: op by op, the roads' resets and the empty buffers
+# would compile a few hundred small programs in every process (several seconds).
+@partial(jax.jit, static_argnums=(3, 4))
+def _fresh_train_state(
+    online: QNetwork, k_env: jax.Array, k_run: jax.Array, config: DQNConfig, params: SimParams
+) -> TrainState:
     env = jax.vmap(lambda k: reset(k, params))(jax.random.split(k_env, config.n_envs))
     obs = jax.vmap(lambda s: observe(s, params))(env)
     return TrainState(

@@ -9,12 +9,17 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from irldrive.sim.geometry import obb_aabb_gap, oriented_half_extent_y
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch
+
+# Compiled, with the car's sizes fixed: op by op, each call would compile a program per operation.
+_half_extent_y = jax.jit(oriented_half_extent_y, static_argnums=(1, 2))
+_gap = jax.jit(obb_aabb_gap, static_argnums=(3, 4, 7, 8))
 
 
 class CollisionKinds(NamedTuple):
@@ -51,7 +56,7 @@ def collision_kinds(
     boxes = np.asarray(cars)[hit, t]  # (k, n, 5)
     active = np.asarray(car_active, bool)[hit, t]  # (k, n)
     hl, hw = 0.5 * car_length, 0.5 * car_width
-    extent = np.asarray(oriented_half_extent_y(heading, hl, hw))
+    extent = np.asarray(_half_extent_y(heading, hl, hw))
     wall = (y - extent <= 1e-3) | (y + extent >= road_width - 1e-3) | ~active.any(axis=1)
     struck, _ = struck_car(np.stack([x, y, heading], axis=-1), boxes, active, car_length, car_width)
     dx = np.zeros_like(x)
@@ -76,7 +81,7 @@ def struck_car(
     if cars.shape[1] == 0:
         return np.zeros(ego.shape[0], np.int64), np.zeros(ego.shape[0], bool)
     hl, hw = 0.5 * car_length, 0.5 * car_width
-    raw = obb_aabb_gap(
+    raw = _gap(
         jnp.asarray(ego[:, 0:1]), jnp.asarray(ego[:, 1:2]), jnp.asarray(ego[:, 2:3]), hl, hw,
         jnp.asarray(cars[..., 0]), jnp.asarray(cars[..., 1]), hl, hw,
     )  # fmt: skip

@@ -7,6 +7,7 @@ fixed; cars that are passed respawn at random afterwards, from the key given to 
 from __future__ import annotations
 
 from collections.abc import Iterator
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -67,6 +68,9 @@ def fixed_scenario(name: str, params: SimParams) -> SimState:
     )
 
 
+# Compiled (once per n and params): run op by op, the reset's few hundred small operations would
+# each compile a program of their own in every process.
+@partial(jax.jit, static_argnums=(1, 2))
 def random_scenarios(key: jax.Array, n: int, params: SimParams) -> SimState:
     """n seeded random initial states, batched along a leading axis of every leaf."""
     return jax.vmap(lambda k: reset(k, params))(jax.random.split(key, n))
