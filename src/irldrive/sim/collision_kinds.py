@@ -10,7 +10,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from irldrive.sim.geometry import obb_aabb_gap, oriented_half_extent_y
@@ -82,8 +81,7 @@ def struck_car(
         return np.zeros(ego.shape[0], np.int64), np.zeros(ego.shape[0], bool)
     hl, hw = 0.5 * car_length, 0.5 * car_width
     raw = _gap(
-        jnp.asarray(ego[:, 0:1]), jnp.asarray(ego[:, 1:2]), jnp.asarray(ego[:, 2:3]), hl, hw,
-        jnp.asarray(cars[..., 0]), jnp.asarray(cars[..., 1]), hl, hw,
+        ego[:, 0:1], ego[:, 1:2], ego[:, 2:3], hl, hw, cars[..., 0], cars[..., 1], hl, hw,
     )  # fmt: skip
     gap = np.where(active, np.asarray(raw), np.inf)
     slot = np.argmin(gap, axis=1)

@@ -1,0 +1,77 @@
+"""Few programs per step: code run outside `jax.jit` executes operation by operation, each one its
+own XLA program compiled once per process (a tenth of a second apiece on a small CPU), which once
+cost a cold `irldrive reproduce` several hundred compilations. These tests count the compilations
+(persistent-cache hits included) of the steps that used to run op by op."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+import jax
+import numpy as np
+
+from irldrive.rl.config import DQNConfig
+from irldrive.rl.state import init_train_state
+from irldrive.sim.collision_kinds import struck_car
+from irldrive.sim.params import SimParams
+from irldrive.sim.scenarios import random_scenarios
+
+
+class _Compilations(logging.Handler):
+    def __init__(self) -> None:
+        super().__init__()
+        self.programs: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        message = record.getMessage()
+        if message.startswith("Compiling "):
+            self.programs.append(message.split(" with ")[0].removeprefix("Compiling "))
+
+
+@contextmanager
+def compilations() -> Iterator[list[str]]:
+    """The names of the programs compiled (or read from the persistent cache) inside the block."""
+    handler = _Compilations()
+    logger = logging.getLogger("jax")
+    logger.addHandler(handler)
+    try:
+        with jax.log_compiles(True):
+            yield handler.programs
+    finally:
+        logger.removeHandler(handler)
+
+
+def _count(fn: Callable[[], object]) -> list[str]:
+    with compilations() as programs:
+        jax.block_until_ready(fn())
+    return programs
+
+
+def test_random_scenarios_is_one_program() -> None:
+    params = SimParams(max_cars=1)  # a shape no other test compiles
+    programs = _count(lambda: random_scenarios(jax.random.key(0), 11, params))
+    assert programs.count("jit(random_scenarios)") == 1
+    assert len(programs) <= 4, programs  # with the key's own small programs
+    assert _count(lambda: random_scenarios(jax.random.key(1), 11, params)) == []
+
+
+def test_a_fresh_session_state_is_a_handful_of_programs() -> None:
+    # Op by op it was about 150 (the roads' resets, the sensors, the empty buffers).
+    config = DQNConfig(hidden=(24, 24), n_envs=5, buffer_size=96, batch_size=8, learning_starts=30)
+    programs = _count(lambda: init_train_state(config, SimParams(max_cars=1)))
+    assert len(programs) <= 12, programs
+    assert _count(lambda: init_train_state(config, SimParams(max_cars=1))) == []
+
+
+def test_classifying_collisions_is_one_program_per_batch_shape() -> None:
+    rng = np.random.default_rng(0)
+    k, n = 7, 3
+    ego = np.stack([rng.uniform(0, 50, k), rng.uniform(0, 12, k), rng.uniform(-0.3, 0.3, k)], -1)
+    cars = np.concatenate(
+        [rng.uniform(0, 50, (k, n, 1)), rng.uniform(0, 12, (k, n, 1)), np.zeros((k, n, 3))], -1
+    )
+    active = np.ones((k, n), bool)
+    programs = _count(lambda: struck_car(ego.astype(np.float32), cars.astype(np.float32), active, 4.5, 1.8))
+    assert len(programs) <= 1, programs
