@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -79,6 +80,12 @@ def test_reproduce_quick_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert set(ev["loop_agent"]) >= {"collision_rate", "max_table1_gap", "lane_keeping"}
     assert "the loop's policy" in report and "figures/final_learning_curve.png" in report
     assert (out / "figures" / "final_learning_curve.png").stat().st_size > 10_000
+    # The wall time, per stage, ends the output.
+    time_line = capsys.readouterr().out.strip().splitlines()[-2]
+    assert re.fullmatch(
+        r"time: \d+m\d\ds \(demonstrations \d+ s, IRL \d+ s, final agent \d+ s, evaluation \d+ s, report \d+ s\)",
+        time_line,
+    ), time_line
     # Running it again continues the finished run: no new training, same numbers.
     assert main(["reproduce", "--quick", "--out", str(out), "--no-progress"]) == 0
     assert json.loads((out / "evaluation.json").read_text())["agent"] == ev["agent"]

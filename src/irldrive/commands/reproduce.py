@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from pathlib import Path
 
 from irldrive.commands.common import add_config_arguments, prepare_run_dir
@@ -87,6 +88,7 @@ def reproduce(
 
 def _stages(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool) -> Path:
     """Demonstrations, IRL, the final agent, evaluation and report; returns the report's path."""
+    clock = _StageClock()
     demos = out / DEMOS_FILE
     if not demos.exists():
         print(f"[1/4] {config.demos.episodes} demonstrations of the scripted expert -> {demos}")
@@ -98,16 +100,19 @@ def _stages(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool
         print(f"      {trajectories.n_steps} steps, {n_crash} collisions")
     else:
         print(f"[1/4] demonstrations: {demos} ({Trajectories.load(demos).n_episodes} episodes)")
+    clock.lap("demonstrations")
     print(
         f"[2/4] IRL: {config.irl.method}, {config.irl.iterations} iterations of {config.irl.rl_iterations} DQN iterations"
     )
     mu_e = expert_feature_expectations(demos, config)
     history = run_irl(config, mu_e, out, resume=resume, progress=progress)
+    clock.lap("IRL")
     if config.final.retrain:
         print(
             f"[3/4] the final agent: a DQN trained on the final weights ({config.final.dqn.total_steps:,} env steps)"
         )
         train_final_agent(config, history, out, progress=progress)
+        clock.lap("final agent")
     else:
         print("[3/4] the final agent: the loop's final policy (final.retrain = false)")
     print(f"[4/4] evaluation on {config.eval.episodes} held-out scenarios, figures and report")
@@ -123,7 +128,30 @@ def _stages(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool
             f"      the loop's own final policy: collisions {lp['collision_rate']:.1%}, "
             f"max Table 1 gap {lp['max_table1_gap']:.3f}"
         )
-    return write_report(out)
+    clock.lap("evaluation")
+    report = write_report(out)
+    clock.lap("report")
+    print(f"time: {clock.summary()}")
+    return report
+
+
+class _StageClock:
+    """Wall time per stage of this call (a resumed stage counts only what it did now)."""
+
+    def __init__(self) -> None:
+        self.start = self.last = time.perf_counter()
+        self.laps: list[tuple[str, float]] = []
+
+    def lap(self, stage: str) -> None:
+        now = time.perf_counter()
+        self.laps.append((stage, now - self.last))
+        self.last = now
+
+    def summary(self) -> str:
+        """The total and each stage: "2m35s (demonstrations 18 s, IRL 61 s, ...)"."""
+        minutes, seconds = divmod(round(self.last - self.start), 60)
+        stages = ", ".join(f"{name} {s:.0f} s" for name, s in self.laps)
+        return f"{minutes}m{seconds:02d}s ({stages})"
 
 
 def run(args: argparse.Namespace) -> int:
