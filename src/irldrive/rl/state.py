@@ -74,27 +74,27 @@ def init_train_state(
             hidden=config.hidden,
             n_bins=params.n_bins,
         )
-    return _fresh_train_state(online, k_env, k_run, config, params)
+    return _fresh_train_state(online, k_env, k_run, config.n_envs, config.buffer_size, params)
 
 
-# One compiled program per config and params: op by op, the roads' resets and the empty buffers
-# would compile a few hundred small programs in every process (several seconds).
-@partial(jax.jit, static_argnums=(3, 4))
+# One compiled program per shape (configs that differ in other fields share it): op by op, the
+# roads' resets and the empty buffers would compile a few hundred small programs in every process.
+@partial(jax.jit, static_argnums=(3, 4, 5))
 def _fresh_train_state(
-    online: QNetwork, k_env: jax.Array, k_run: jax.Array, config: DQNConfig, params: SimParams
+    online: QNetwork, k_env: jax.Array, k_run: jax.Array, n_envs: int, buffer_size: int, params: SimParams
 ) -> TrainState:
-    env = jax.vmap(lambda k: reset(k, params))(jax.random.split(k_env, config.n_envs))
+    env = jax.vmap(lambda k: reset(k, params))(jax.random.split(k_env, n_envs))
     obs = jax.vmap(lambda s: observe(s, params))(env)
     return TrainState(
         online=online,
         target=jax.tree.map(jnp.copy, online),  # distinct buffers from the online network
         opt_state=adam_init(online),
-        replay=replay_init(config.buffer_size, params.n_sensors),
-        priorities=priorities_init(config.buffer_size),
+        replay=replay_init(buffer_size, params.n_sensors),
+        priorities=priorities_init(buffer_size),
         env=env,
         obs_bins=obs.bins,
-        episode_return=jnp.zeros(config.n_envs, jnp.float32),
-        episode_length=jnp.zeros(config.n_envs, jnp.int32),
+        episode_return=jnp.zeros(n_envs, jnp.float32),
+        episode_length=jnp.zeros(n_envs, jnp.int32),
         key=k_run,
         step=jnp.int32(0),
         n_updates=jnp.int32(0),
