@@ -12,7 +12,10 @@ cache (`irldrive.jaxcache`) and the run loads them from there. The process write
 cache and changes no result; it is skipped when the cache is off or XLA has every core already.
 Measured on a 2-core AMD EPYC (2026-12-17, `irldrive reproduce` on an empty cache, one run each, the
 machine's speed varying by 10-20 s between runs): 4m34s without it, 3m29s with the final agent's and
-the evaluation's programs warmed, 3m12s with the RL step's too; with a warm cache 2m21s.
+the evaluation's programs warmed, 3m12s with the RL step's too; with a warm cache 2m21s. Once no
+step ran operation by operation any more (`tests/test_compilation.py`): 2m35s-3m01s on an empty
+cache, 2m30s-2m47s on a warm one, where the process changes nothing measurable (2m45s without it,
+2m47s with it, one run each).
 """
 
 from __future__ import annotations
