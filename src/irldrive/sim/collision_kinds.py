@@ -49,15 +49,20 @@ def collision_kinds(
     """Classify the collisions of a batch: ego (E, T+1, 3), cars (E, T+1, n, 5), car_active
     (E, T+1, n), collision (E,), length (E,). The car hit is the one whose separating-axis gap to the
     agent's outline is smallest (`irldrive.sim.geometry.obb_aabb_gap`), not merely the nearest."""
-    hit = np.nonzero(np.asarray(collision))[0]
-    t = np.asarray(length)[hit]
-    x, y, heading = np.asarray(ego)[hit, t].T  # each (k,): the terminal pose of each collided episode
-    boxes = np.asarray(cars)[hit, t]  # (k, n, 5)
-    active = np.asarray(car_active, bool)[hit, t]  # (k, n)
+    # The geometry runs on every episode's terminal state, so that its programs keep one shape (the
+    # batch's, as `collision_sight`'s) whatever the number of collisions; then the collided are kept.
+    rows = np.arange(np.asarray(length).shape[0])
+    last = np.asarray(length)
+    poses = np.asarray(ego)[rows, last]  # (E, 3): each episode's terminal pose
+    all_boxes = np.asarray(cars)[rows, last]  # (E, n, 5)
+    all_active = np.asarray(car_active, bool)[rows, last]  # (E, n)
     hl, hw = 0.5 * car_length, 0.5 * car_width
-    extent = np.asarray(_half_extent_y(heading, hl, hw))
+    all_extent = np.asarray(_half_extent_y(poses[:, 2], hl, hw))
+    all_struck, _ = struck_car(poses, all_boxes, all_active, car_length, car_width)
+    hit = np.nonzero(np.asarray(collision))[0]
+    x, y, _ = poses[hit].T  # each (k,): the terminal pose of each collided episode
+    boxes, active, extent, struck = all_boxes[hit], all_active[hit], all_extent[hit], all_struck[hit]
     wall = (y - extent <= 1e-3) | (y + extent >= road_width - 1e-3) | ~active.any(axis=1)
-    struck, _ = struck_car(np.stack([x, y, heading], axis=-1), boxes, active, car_length, car_width)
     dx = np.zeros_like(x)
     if boxes.shape[1] > 0:
         dx = np.take_along_axis(boxes[..., 0], struck[:, None], axis=1)[:, 0] - x
