@@ -80,11 +80,16 @@ def test_reproduce_quick_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert set(ev["loop_agent"]) >= {"collision_rate", "max_table1_gap", "lane_keeping"}
     assert "the loop's policy" in report and "figures/final_learning_curve.png" in report
     assert (out / "figures" / "final_learning_curve.png").stat().st_size > 10_000
-    # The wall time, per stage, ends the output.
+    # The wall time, per stage, ends the output (the final agent after the loop, or beside it in a
+    # second process where there is a core to spare: irldrive.irl.final_ahead).
     time_line = capsys.readouterr().out.strip().splitlines()[-2]
+    one_process = r"final agent \d+ s, evaluation \d+ s, report \d+ s\)"
+    beside = (
+        r"expert and loop evaluation \d+ s, waiting for the final agent \d+ s, agent evaluation \d+ s, "
+        r"report \d+ s\); the final agent trained \d+ s beside them"
+    )
     assert re.fullmatch(
-        r"time: \d+m\d\ds \(demonstrations \d+ s, IRL \d+ s, final agent \d+ s, evaluation \d+ s, report \d+ s\)",
-        time_line,
+        rf"time: \d+m\d\ds \(demonstrations \d+ s, IRL \d+ s, ({one_process}|{beside})", time_line
     ), time_line
     # Running it again continues the finished run: no new training, same numbers.
     assert main(["reproduce", "--quick", "--out", str(out), "--no-progress"]) == 0

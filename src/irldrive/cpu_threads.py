@@ -13,6 +13,10 @@ when it creates its CPU client (jax-ml/jax#1539). So `limit_xla_threads` narrows
 the client, and restores the mask: Python, NumPy and the window keep every core.
 
 IRLDRIVE_CPU_THREADS = N (a positive integer) or "all" overrides the default of 1.
+
+With the spare cores, `irldrive reproduce` and `irldrive irl` run helper processes beside the run
+(`irldrive.warm_up`, `irldrive.irl.final_ahead`); IRLDRIVE_HELPERS=off keeps everything in the one
+process.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import jax
 from irldrive.errors import UserError
 
 ENV_VAR = "IRLDRIVE_CPU_THREADS"
+HELPERS_VAR = "IRLDRIVE_HELPERS"
 
 _chosen: int | None = None
 
@@ -67,3 +72,15 @@ def limit_xla_threads(threads: int | None, *, offset: int = 0) -> int:
 def xla_threads() -> int | None:
     """The cores given to XLA by `limit_xla_threads`, None if it has not run."""
     return _chosen
+
+
+def helpers_allowed() -> bool:
+    """False when $IRLDRIVE_HELPERS is "off" (or "0", "no", "false"): no helper processes."""
+    return os.environ.get(HELPERS_VAR, "").strip().lower() not in ("off", "0", "no", "false")
+
+
+def spare_cores(threads: int | None) -> bool:
+    """Whether the affinity mask holds another `threads` cores beside this process's XLA threads
+    (`threads`: `xla_threads()`; None, XLA on every core, has none to spare)."""
+    cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
+    return threads is not None and len(cores) >= 2 * threads

@@ -22,46 +22,65 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import multiprocessing
 import multiprocessing.process
-import os
+from collections.abc import Callable
+from multiprocessing.synchronize import Event as EventType
+from typing import Any
 
 import jax
 import numpy as np
 
 from irldrive import jaxcache
-from irldrive.cpu_threads import limit_xla_threads, xla_threads
+from irldrive.cpu_threads import helpers_allowed, limit_xla_threads, spare_cores, xla_threads
 from irldrive.experiment import ExperimentConfig
 from irldrive.rl.config import DQNConfig
 
 
-def start_warm_up(config: ExperimentConfig) -> multiprocessing.process.BaseProcess | None:
+@dataclasses.dataclass(frozen=True)
+class WarmUp:
+    """The warm-up process and the event that asks it to stop after its current program."""
+
+    process: multiprocessing.process.BaseProcess
+    enough: EventType
+
+
+def start_warm_up(config: ExperimentConfig) -> WarmUp | None:
     """Start the warm-up process (module docstring), or None when it would not help. Nothing waits
     for it: a program the run reaches first it compiles itself; `stop` it when the run is done."""
     threads = xla_threads()
-    if jaxcache.cache_dir() is None or threads is None or len(_cores()) < 2 * threads:
+    if jaxcache.cache_dir() is None or not helpers_allowed() or not spare_cores(threads):
         return None
-    process = multiprocessing.get_context("spawn").Process(
-        target=_warm_up, args=(config, threads), name="irldrive-warm-up", daemon=True
+    context = multiprocessing.get_context("spawn")
+    enough = context.Event()
+    process = context.Process(
+        target=_warm_up, args=(config, threads, enough), name="irldrive-warm-up", daemon=True
     )
     process.start()
-    return process
+    return WarmUp(process, enough)
 
 
-def _cores() -> set[int]:
-    return os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
+def make_room(warm_up: WarmUp | None) -> None:
+    """Ask the process to end after the program it is compiling: the final agent's process
+    (`irldrive.irl.final_ahead`) needs the core more, and the run, which then waits for that
+    process, has the time to compile the evaluation's programs itself."""
+    if warm_up is not None:
+        warm_up.enough.set()
 
 
-def _warm_up(config: ExperimentConfig, threads: int) -> None:
-    """The process: XLA on the cores after the parent's, the persistent cache on, the programs run.
-    Quiet whatever happens: it is an optimisation, and the run reports any error itself."""
+def _warm_up(config: ExperimentConfig, threads: int, enough: EventType) -> None:
+    """The process: XLA on the cores after the parent's, the persistent cache on, the programs run
+    until `enough` is set. Quiet whatever happens: it is an optimisation, and the run reports any
+    error itself."""
     with contextlib.suppress(Exception, KeyboardInterrupt):
         limit_xla_threads(threads, offset=threads)
         jaxcache.enable_compilation_cache()
-        _loop_programs(config)
-        if config.final.retrain:
-            _final_agent_programs(config)
-        _evaluation_programs(config)
+        stages = [_loop_programs, *([_final_agent_programs] if config.final.retrain else [])]
+        for stage in [*stages, *_evaluation_programs(config)]:
+            if enough.is_set():
+                return
+            stage(config)
 
 
 def _one_chunk_session(dqn: DQNConfig, config: ExperimentConfig) -> None:
@@ -89,7 +108,8 @@ def _final_agent_programs(config: ExperimentConfig) -> None:
     _one_chunk_session(config.final.dqn, config)
 
 
-def _evaluation_programs(config: ExperimentConfig) -> None:
+def _evaluation_programs(config: ExperimentConfig) -> list[Callable[[ExperimentConfig], None]]:
+    """The evaluation's and the report's programs, as steps (`make_room` can stop between them)."""
     from irldrive.data.feature_expectations import feature_expectations_from_batch
     from irldrive.eval.evaluate import driving_metrics, figure_scenarios, held_out_scenarios
     from irldrive.experts.scripted import scripted_policy
@@ -98,13 +118,14 @@ def _evaluation_programs(config: ExperimentConfig) -> None:
     from irldrive.sim.collision_sight import struck_car_views
     from irldrive.sim.rollout import rollout_episodes
 
-    network = init_train_state(config.dqn, config.sim).online  # the shapes of every agent's network
-    expert = scripted_policy(config.demos.expert, config.sim)
-    key, initial = held_out_scenarios(config)
-    for batch in (
-        rollout_episodes(expert, key, initial, config.sim),
-        rollout_greedy(network, key, initial, config.sim),
-    ):
+    @functools.cache
+    def network() -> Any:  # the shapes of every agent's network
+        return init_train_state(config.dqn, config.sim).online
+
+    def expert() -> Any:
+        return scripted_policy(config.demos.expert, config.sim)
+
+    def metrics(batch: Any) -> None:
         driving_metrics(batch, config, views=struck_car_views(batch, config.sim))
         feature_expectations_from_batch(
             batch,
@@ -112,14 +133,33 @@ def _evaluation_programs(config: ExperimentConfig) -> None:
             n_bins=config.sim.n_bins,
             absorbing=config.dqn.absorbing_collisions,
         )
-    figure_key, figure_roads = figure_scenarios(config)
-    rollout_episodes(expert, figure_key, figure_roads, config.sim)
-    rollout_greedy(network, figure_key, figure_roads, config.sim)
+
+    def held_out_expert(_: ExperimentConfig) -> None:
+        # compiled, not run (200 of the expert's episodes take longer to run than to compile); its
+        # metrics' programs compiled on zeros of the batch's shapes
+        lowered = rollout_episodes.lower(expert(), *held_out_scenarios(config), config.sim)
+        lowered.compile()
+        metrics(jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), lowered.out_info))
+
+    def held_out_agent(_: ExperimentConfig) -> None:
+        metrics(rollout_greedy(network(), *held_out_scenarios(config), config.sim))
+
+    def figure_expert(_: ExperimentConfig) -> None:
+        rollout_episodes.lower(expert(), *figure_scenarios(config), config.sim).compile()
+
+    def figure_agent(_: ExperimentConfig) -> None:
+        rollout_greedy(network(), *figure_scenarios(config), config.sim)
+
+    return [held_out_expert, held_out_agent, figure_expert, figure_agent]
 
 
-def stop(process: multiprocessing.process.BaseProcess | None) -> None:
-    """End the warm-up process if it is still running (a resumed run that had little left to do)."""
-    if process is not None:
-        if process.is_alive():
-            process.terminate()
-        process.join()
+def stop(warm_up: WarmUp | None) -> None:
+    """End the warm-up process if it is still running (a resumed run that had little left to do):
+    asked first, so that it ends between programs, then terminated after 2 s."""
+    if warm_up is None:
+        return
+    warm_up.enough.set()
+    warm_up.process.join(timeout=2.0)
+    if warm_up.process.is_alive():
+        warm_up.process.terminate()
+    warm_up.process.join()

@@ -7,9 +7,9 @@ from pathlib import Path
 
 from irldrive.commands.common import add_config_arguments, prepare_run_dir
 from irldrive.irl.demos import expert_feature_expectations
-from irldrive.irl.final_agent import train_final_agent
+from irldrive.irl.final_ahead import FinalAgentAhead
 from irldrive.irl.loop import run_irl
-from irldrive.warm_up import start_warm_up, stop
+from irldrive.warm_up import make_room, start_warm_up, stop
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -33,12 +33,18 @@ def run(args: argparse.Namespace) -> int:
     config = prepare_run_dir(args.out, args.config, args.set, resume=args.resume)
     mu_e = expert_feature_expectations(args.demos, config)
     warm_up = start_warm_up(config)  # compiles the final agent's programs meanwhile, on another core
+    # trains the final agent beside the last RL step, on the warm-up's core
+    ahead = FinalAgentAhead(config, args.out, on_start=lambda: make_room(warm_up))
+    progress = not args.no_progress
     try:
-        history = run_irl(config, mu_e, args.out, resume=args.resume, progress=not args.no_progress)
+        history = run_irl(
+            config, mu_e, args.out, resume=args.resume, progress=progress, on_rl_step=ahead.on_rl_step
+        )
         print(f"IRL done: {history.done} iterations, t = {history.ts[-1]:.4f}")
         if config.final.retrain:
-            train_final_agent(config, history, args.out, progress=not args.no_progress)
+            ahead.finish(history, progress=progress)
     finally:
+        ahead.stop()
         stop(warm_up)
     print(f"run in {args.out}")
     return 0

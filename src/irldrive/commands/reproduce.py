@@ -13,19 +13,22 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 from irldrive.commands.common import add_config_arguments, prepare_run_dir
 from irldrive.config import to_dict
 from irldrive.data.trajectories import Trajectories
-from irldrive.eval.evaluate import evaluate_run
-from irldrive.eval.report import write_report
+from irldrive.eval.evaluate import evaluate_run, load_run
+from irldrive.eval.report import loop_figures, write_report
 from irldrive.experiment import IRL_DQN, ExperimentConfig
 from irldrive.experts.generate import scripted_demonstrations
 from irldrive.irl.demos import expert_feature_expectations
-from irldrive.irl.final_agent import train_final_agent
-from irldrive.irl.loop import run_irl
+from irldrive.irl.final_agent import final_rl_dir, train_final_agent
+from irldrive.irl.final_ahead import FinalAgentAhead
+from irldrive.irl.loop import IRLHistory, run_irl
 from irldrive.rl.config import DQNConfig
-from irldrive.warm_up import start_warm_up, stop
+from irldrive.rl.monitor import METRICS_FILE, read_metrics
+from irldrive.warm_up import make_room, start_warm_up, stop
 
 DEMOS_FILE = "demos.npz"
 
@@ -81,13 +84,17 @@ def reproduce(
     config = prepare_run_dir(out, config_path, overrides, resume=resume)
     warm_up = start_warm_up(config)  # compiles the later stages' programs meanwhile, on another core
     try:
-        return config, _stages(config, out, resume=resume, progress=progress)
+        ahead = FinalAgentAhead(config, out, on_start=lambda: make_room(warm_up))
+        return config, _stages(config, out, ahead, resume=resume, progress=progress)
     finally:
         stop(warm_up)
 
 
-def _stages(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool) -> Path:
-    """Demonstrations, IRL, the final agent, evaluation and report; returns the report's path."""
+def _stages(
+    config: ExperimentConfig, out: Path, ahead: FinalAgentAhead, *, resume: bool, progress: bool
+) -> Path:
+    """Demonstrations, IRL, the final agent (`ahead` starts it beside the last RL step where it
+    can), evaluation and report; returns the report's path."""
     clock = _StageClock()
     demos = out / DEMOS_FILE
     if not demos.exists():
@@ -105,8 +112,13 @@ def _stages(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool
         f"[2/4] IRL: {config.irl.method}, {config.irl.iterations} iterations of {config.irl.rl_iterations} DQN iterations"
     )
     mu_e = expert_feature_expectations(demos, config)
-    history = run_irl(config, mu_e, out, resume=resume, progress=progress)
-    clock.lap("IRL")
+    try:
+        history = run_irl(config, mu_e, out, resume=resume, progress=progress, on_rl_step=ahead.on_rl_step)
+        clock.lap("IRL")
+        if ahead.started:
+            return _evaluation_beside_final_agent(config, out, history, ahead, clock, progress=progress)
+    finally:
+        ahead.stop()
     if config.final.retrain:
         print(
             f"[3/4] the final agent: a DQN trained on the final weights ({config.final.dqn.total_steps:,} env steps)"
@@ -116,7 +128,52 @@ def _stages(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool
     else:
         print("[3/4] the final agent: the loop's final policy (final.retrain = false)")
     print(f"[4/4] evaluation on {config.eval.episodes} held-out scenarios, figures and report")
-    ev = evaluate_run(out)
+    _print_evaluation(evaluate_run(out))
+    clock.lap("evaluation")
+    report = write_report(out)
+    clock.lap("report")
+    print(f"time: {clock.summary()}")
+    return report
+
+
+def _evaluation_beside_final_agent(
+    config: ExperimentConfig,
+    out: Path,
+    history: IRLHistory,
+    ahead: FinalAgentAhead,
+    clock: _StageClock,
+    *,
+    progress: bool,
+) -> Path:
+    """Stages 3 and 4 while the final agent trains in its second process (`irldrive.irl.final_ahead`):
+    the expert's and the loop policy's evaluation and the loop's figures first, then the agent's."""
+    print(
+        f"[3/4] the final agent: a DQN trained on the final weights ({config.final.dqn.total_steps:,} env "
+        f"steps), in a second process since RL step {config.irl.iterations} began"
+    )
+    print(
+        f"[4/4] evaluation on {config.eval.episodes} held-out scenarios (the expert and the loop's policy "
+        "while the final agent trains), figures and report"
+    )
+    drawn: dict[str, Path] = {}
+
+    def before_agent() -> None:
+        drawn.update(loop_figures(load_run(out)))
+        clock.lap("expert and loop evaluation")
+        ahead.finish(history, progress=progress)
+        clock.lap("waiting for the final agent")
+
+    _print_evaluation(evaluate_run(out, before_agent=before_agent))
+    clock.lap("agent evaluation")
+    report = write_report(out, drawn=drawn)
+    clock.lap("report")
+    records = read_metrics(final_rl_dir(out) / METRICS_FILE)
+    trained = f"; the final agent trained {records[-1]['wall_seconds']:.0f} s beside them" if records else ""
+    print(f"time: {clock.summary()}{trained}")
+    return report
+
+
+def _print_evaluation(ev: dict[str, Any]) -> None:
     a, e = ev["agent"], ev["expert"]
     print(
         f"      collisions: agent {a['collision_rate']:.1%}, expert {e['collision_rate']:.1%}; "
@@ -128,11 +185,6 @@ def _stages(config: ExperimentConfig, out: Path, *, resume: bool, progress: bool
             f"      the loop's own final policy: collisions {lp['collision_rate']:.1%}, "
             f"max Table 1 gap {lp['max_table1_gap']:.3f}"
         )
-    clock.lap("evaluation")
-    report = write_report(out)
-    clock.lap("report")
-    print(f"time: {clock.summary()}")
-    return report
 
 
 class _StageClock:

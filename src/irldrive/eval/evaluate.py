@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -125,8 +126,12 @@ def _mix(records: list[dict[str, Any]], weights: list[float]) -> dict[str, Any]:
     return out
 
 
-def evaluate_run(out: Path) -> dict[str, Any]:
-    """Evaluate a finished run; writes evaluation.json, table1.md and table1.csv into it."""
+def evaluate_run(out: Path, *, before_agent: Callable[[], None] | None = None) -> dict[str, Any]:
+    """Evaluate a finished run; writes evaluation.json, table1.md and table1.csv into it.
+
+    The expert and the loop's own policy drive first; `before_agent`, if given, is called before the
+    final agent is read (`irldrive reproduce` waits there for the final agent's second process,
+    `irldrive.irl.final_ahead`)."""
     run = load_run(out)
     config, history = run.config, run.history
     key, initial = held_out_scenarios(config)
@@ -159,13 +164,15 @@ def evaluate_run(out: Path) -> dict[str, Any]:
         return _mix(records, lam), np.tensordot(np.asarray(lam), np.stack(mus), axes=1)
 
     mu_e = np.asarray(mu_e_jax, np.float64)
-    agent, mu_a = drive(final_agent(config, history, run.out), run.out / COLLISIONS_FIGURE)
     loop: dict[str, Any] | None = None
     if config.final.retrain:  # the loop's own final policy, beside the retrained agent
         loop, mu_loop = drive(loop_agent(config, history, run.out), None)
         loop_gaps = gap_table(mu_e, mu_loop, n_bins=config.sim.n_bins)
         loop["max_table1_gap"] = float(table1_cells(loop_gaps).max())
         loop["max_feature_gap"] = float(loop_gaps.max())
+    if before_agent is not None:
+        before_agent()
+    agent, mu_a = drive(final_agent(config, history, run.out), run.out / COLLISIONS_FIGURE)
 
     gaps = gap_table(mu_e, mu_a, n_bins=config.sim.n_bins)
     cells = table1_cells(gaps)

@@ -44,12 +44,12 @@ def _episode_arrays(batch: EpisodeBatch, steps: int) -> dict[str, dict[str, np.n
     return out
 
 
-def make_figures(run: RunData) -> dict[str, Path]:
-    """All figures of a run into runs/<name>/figures/; returns name -> path."""
+def loop_figures(run: RunData) -> dict[str, Path]:
+    """The figures of the IRL loop (weights, t, Figure 3's paths, the RL steps' curves): name -> path.
+    They need no final agent, so `irldrive reproduce` draws them while it trains."""
     config, history, out = run.config, run.history, run.out
     figs = out / "figures"
-    choice = final_choice(config, history)
-    best = max(choice, key=lambda k: choice[k])
+    best = _final_iteration(run)
     paths: dict[str, Path] = {}
     w_final = np.load(iteration_dir(out, best) / "weights.npy")
     paths["weights"] = weights_figure(w_final, config.sim, figs / "weights.png")
@@ -69,15 +69,25 @@ def make_figures(run: RunData) -> dict[str, Path]:
         config.sim, SCENARIO_NAMES, expert, agents, figs / "scenarios.png", descriptions=SCENARIO_DESCRIPTIONS
     )
     paths["learning_curves"] = learning_curves_figure(out, history.done, figs / "learning_curves.png")
-    final_log = final_rl_dir(out) / METRICS_FILE
-    if config.final.retrain and final_log.exists():
-        paths["final_learning_curve"] = figs / "final_learning_curve.png"
-        plot_learning_curve(
-            read_metrics(final_log),
-            paths["final_learning_curve"],
-            title=f"the final agent: a DQN on r = w({best})·phi",
-        )
     return paths
+
+
+def final_agent_figures(run: RunData) -> dict[str, Path]:
+    """The final agent's training curve (`final.retrain`), if it was trained: name -> path."""
+    final_log = final_rl_dir(run.out) / METRICS_FILE
+    if not (run.config.final.retrain and final_log.exists()):
+        return {}
+    path = run.out / "figures" / "final_learning_curve.png"
+    plot_learning_curve(
+        read_metrics(final_log), path, title=f"the final agent: a DQN on r = w({_final_iteration(run)})·phi"
+    )
+    return {"final_learning_curve": path}
+
+
+def _final_iteration(run: RunData) -> int:
+    """The iteration of the loop's final policy (of its main component for a mixture)."""
+    choice = final_choice(run.config, run.history)
+    return max(choice, key=lambda k: choice[k])
 
 
 def learning_curves_figure(out: Path, iterations: int, path: Path) -> Path:
@@ -191,17 +201,18 @@ def driving_table(
     )
 
 
-def write_report(out: Path) -> Path:
-    """Figures and report.md for an evaluated run; returns the report's path."""
+def write_report(out: Path, *, drawn: dict[str, Path] | None = None) -> Path:
+    """Figures and report.md for an evaluated run; returns the report's path. `drawn`: the
+    `loop_figures` of this run, if drawn already (they are not drawn again)."""
     run = load_run(out)
     eval_path = run.out / EVALUATION_FILE
     if not eval_path.exists():
         raise UserError(f"{eval_path}: missing; run `irldrive evaluate {run.out}` first")
     ev = json.loads(eval_path.read_text())
-    figs = make_figures(run)
+    figs = {**(loop_figures(run) if drawn is None else drawn), **final_agent_figures(run)}
     config, history = run.config, run.history
     choice = final_choice(config, history)
-    best = max(choice, key=lambda k: choice[k])
+    best = _final_iteration(run)
     w_final = np.load(iteration_dir(run.out, best) / "weights.npy")
     pattern = weight_pattern(w_final, config.sim.n_sensors, config.sim.n_bins)
     a, e = ev["agent"], ev["expert"]

@@ -72,25 +72,37 @@ def train_final_agent(
 ) -> QNetwork:
     """Train (or continue, or read back) the final agent of a finished loop; writes final/ and the
     run's q_network.npz."""
+    q = train_final_session(config, out, final_iteration(config, history), progress=progress, log=log)
+    save_q_network(Path(out) / Q_NETWORK_FILE, q, config=config.final.dqn, params=config.sim)
+    return q
+
+
+def train_final_session(
+    config: ExperimentConfig,
+    out: Path,
+    i: int,
+    *,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> QNetwork:
+    """The final agent's DQN session on the reward of iteration i (its weights.npy must exist): trained,
+    continued from its checkpoint, or read back when done. Writes final/ only, not the run's
+    q_network.npz (which the loop writes too, so `irldrive.irl.final_ahead` can run this beside it)."""
     rl_dir = final_rl_dir(out)
     network_path = rl_dir / Q_NETWORK_FILE
-    i = final_iteration(config, history)
+    if network_path.exists():  # written last, once the session is done
+        return load_q_network(network_path)[0]
     w = np.load(iteration_dir(out, i) / "weights.npy")
     dqn, params = config.final.dqn, config.sim
-    if network_path.exists():  # written last, once the session is done
-        q = load_q_network(network_path)[0]
-    else:
-        atomic_save_npy(rl_dir.parent / "weights.npy", w)
-        reward = nonnegative_reward(w, params.n_sensors) if config.irl.reward_shift == "nonnegative" else w
-        log(f"final agent: training a fresh DQN on r = w({i})·phi for {dqn.total_steps:,} env steps")
-        resume = (rl_dir / CHECKPOINT_DIR / CHECKPOINT_FILE).exists()
-        if not resume and rl_dir.exists():
-            shutil.rmtree(rl_dir)  # killed before its first checkpoint: nothing worth keeping
-        result = train(dqn, reward, params, out_dir=rl_dir, resume=resume, progress=progress)
-        log(f"final agent: trained in {result.seconds:.1f} s")
-        q = result.q_network
-    save_q_network(Path(out) / Q_NETWORK_FILE, q, config=dqn, params=params)
-    return q
+    atomic_save_npy(rl_dir.parent / "weights.npy", w)
+    reward = nonnegative_reward(w, params.n_sensors) if config.irl.reward_shift == "nonnegative" else w
+    log(f"final agent: training a fresh DQN on r = w({i})·phi for {dqn.total_steps:,} env steps")
+    resume = (rl_dir / CHECKPOINT_DIR / CHECKPOINT_FILE).exists()
+    if not resume and rl_dir.exists():
+        shutil.rmtree(rl_dir)  # killed before its first checkpoint: nothing worth keeping
+    result = train(dqn, reward, params, out_dir=rl_dir, resume=resume, progress=progress)
+    log(f"final agent: trained in {result.seconds:.1f} s")
+    return result.q_network
 
 
 def loop_agent(config: ExperimentConfig, history: IRLHistory, out: Path) -> Agent:

@@ -188,8 +188,13 @@ def run_irl(
     resume: bool = False,
     progress: bool = True,
     log: Callable[[str], None] = print,
+    on_rl_step: Callable[[int], None] | None = None,
 ) -> IRLHistory:
-    """Run (or continue) Algorithm 1; returns the history. See the module docstring for the files."""
+    """Run (or continue) Algorithm 1; returns the history. See the module docstring for the files.
+
+    on_rl_step: called with i once RL step i is certain to run (the termination test passed) and its
+    weights are written, just before it trains (`irldrive.irl.final_ahead` starts the final agent
+    there)."""
     params, dqn = config.sim, dataclasses.replace(config.dqn, total_steps=config.rl_steps)
     state_path = out / STATE_FILE
     if resume and state_path.exists():
@@ -214,6 +219,8 @@ def run_irl(
         folder = iteration_dir(out, i)
         w = unit_reward(history.ws[-1])
         atomic_save_npy(folder / "weights.npy", w)
+        if on_rl_step is not None:
+            on_rl_step(i)
         if config.irl.reward_shift == "nonnegative":
             w = nonnegative_reward(w, params.n_sensors)
         rl_dir = folder / "rl"

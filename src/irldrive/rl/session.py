@@ -165,7 +165,7 @@ def train(
     per_chunk = config.chunk_iterations
     records: list[dict[str, Any]] = []
     start = time.perf_counter()
-    bar = _progress_bar(progress, total=budget * config.n_envs, done=int(state.step) * config.n_envs)
+    bar = training_bar(progress, total=budget * config.n_envs, done=int(state.step) * config.n_envs)
 
     def checkpoint(s: TrainState) -> None:
         if ckpt is not None:
@@ -259,7 +259,7 @@ def _validation_record(scores: dict[str, ValidationScore], kept: str | None) -> 
     }
 
 
-class _Bar:
+class TrainingBar:
     """A rich progress bar over env steps, showing the latest return and collision rate."""
 
     def __init__(self, total: int, done: int) -> None:
@@ -300,5 +300,5 @@ class _Bar:
         self._progress.stop()
 
 
-def _progress_bar(enabled: bool, *, total: int, done: int) -> _Bar | None:
-    return _Bar(total, done) if enabled else None
+def training_bar(enabled: bool, *, total: int, done: int) -> TrainingBar | None:
+    return TrainingBar(total, done) if enabled else None
