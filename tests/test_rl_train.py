@@ -303,3 +303,21 @@ def test_dense_training_traffic_fills_the_training_roads_only():
     assert float(np.mean(np.asarray(plain_run.state.env.car_active))) < 0.5
     with pytest.raises(ValueError, match="dense_training_traffic"):
         dataclasses.replace(SMALL, dense_training_traffic=1)
+
+
+def test_a_padded_greedy_rollout_drives_each_road_as_the_exact_batch_does(monkeypatch):
+    """`rollout_greedy` pads the batch to a multiple of ROLLOUT_BATCH so that the run's rollouts share
+    one program; the padding must not change any road's episode (each has its index's share of the
+    key), bit for bit."""
+    from irldrive.rl import policy
+
+    monkeypatch.setattr(policy, "ROLLOUT_BATCH", 8)
+    net = init_q_network(jax.random.key(2), n_features=208, n_actions=3, hidden=(16,), n_bins=16)
+    k_init, k_run = jax.random.split(jax.random.key(9))
+    roads = random_scenarios(k_init, 5, PARAMS)
+    exact = policy.rollout_greedy(net, k_run, roads, PARAMS, pad=False)
+    padded = policy.rollout_greedy(net, k_run, roads, PARAMS)
+    for field, a, b in zip(exact._fields, exact, padded, strict=True):
+        assert isinstance(b, np.ndarray) and b.shape == a.shape, field
+        np.testing.assert_array_equal(a, b, err_msg=field)
+    assert int(exact.length.min()) < PARAMS.max_steps  # some road crashed: the episodes differ in length

@@ -35,6 +35,7 @@ from irldrive.rl.policy import rollout_greedy
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch, Policy, random_policy, rollout_episodes
 from irldrive.sim.scenarios import seeded_road_batches
+from irldrive.sim.state import SimState
 
 Agent = QNetwork | Policy
 """A greedy Q-network (one compilation for every network) or any `Policy` (one per function)."""
@@ -72,7 +73,7 @@ class Evaluation(NamedTuple):
         return float(self.collisions.mean())
 
 
-def _rollout(agent: Agent, key: jax.Array, initial: object, params: SimParams) -> EpisodeBatch:
+def _rollout(agent: Agent, key: jax.Array, initial: SimState, params: SimParams) -> EpisodeBatch:
     if isinstance(agent, QNetwork):
         return rollout_greedy(agent, key, initial, params)
     if callable(agent):

@@ -2,8 +2,9 @@
 
 `greedy_policy(q)` is a plain `irldrive.sim.rollout.Policy`. Passed to `rollout_episodes` it becomes a
 static argument, so each new network compiles the rollout again; `rollout_greedy` takes the network as
-an array argument instead and compiles once per simulator configuration (use it in loops, e.g. to
-compute the feature expectations of every IRL iteration's policy).
+an array argument instead and compiles once per simulator configuration and multiple of
+`ROLLOUT_BATCH` roads (use it in loops, e.g. to compute the feature expectations of every IRL
+iteration's policy).
 """
 
 from __future__ import annotations
@@ -43,22 +44,39 @@ def greedy_policy(q: QNetwork) -> Policy:
     return policy
 
 
+ROLLOUT_BATCH = 256
+"""`rollout_greedy` runs a multiple of this many roads, padding the batch with copies of its first
+road and dropping them from the result, so that the loop's mu estimates (`irl.mu_episodes` = 256
+roads), its validations and the evaluation (200) and Figure 3 (4) share one compiled program: on a
+fresh machine each shape is a compilation of the whole rollout, about 8 s. No result changes: a road's
+episode does not depend on the others' (its random stream is its index's share of the batch's key,
+and `split(key, n)[:m] == split(key, m)`; tested)."""
+
+
 @partial(jax.jit, static_argnames=("params",))
-def rollout_greedy(q: QNetwork, key: jax.Array, initial: SimState, params: SimParams) -> EpisodeBatch:
-    """`rollout_episodes(greedy_policy(q), key, initial, params)`, compiled once for every q."""
+def _rollout_greedy(q: QNetwork, key: jax.Array, initial: SimState, params: SimParams) -> EpisodeBatch:
     return rollout_episodes(greedy_policy(q), key, initial, params)
 
 
-@partial(jax.jit, static_argnames=("params", "episodes"))
-def _greedy_returns(
-    q: QNetwork, weights: jax.Array, key: jax.Array, params: SimParams, episodes: int
-) -> tuple[jax.Array, jax.Array]:
-    """(episodes,) undiscounted returns sum_{t>=1} w·phi(s_t) of greedy episodes on random roads, and
-    (episodes,) bool: which ended in a collision."""
-    k_init, k_run = jax.random.split(key)
-    out = rollout_greedy(q, k_run, random_scenarios(k_init, episodes, params), params)
-    rewards = linear_reward(weights, out.bins[:, 1:], params.n_bins)  # (E, T)
-    return jnp.sum(jnp.where(out.valid[:, 1:], rewards, 0.0), axis=1), out.collision
+def rollout_greedy(
+    q: QNetwork, key: jax.Array, initial: SimState, params: SimParams, *, pad: bool = True
+) -> EpisodeBatch:
+    """`rollout_episodes(greedy_policy(q), key, initial, params)`, compiled once for every q, as host
+    (NumPy) arrays. pad: run a multiple of ROLLOUT_BATCH roads (False: exactly the batch's, for a
+    rollout whose program no other shares)."""
+    n = int(initial.t.shape[0])
+    padded = -(-n // ROLLOUT_BATCH) * ROLLOUT_BATCH if pad else n
+    if padded != n:
+        initial = jax.tree.map(lambda a: np.concatenate([a, np.repeat(a[:1], padded - n, axis=0)]), initial)
+    out = jax.device_get(_rollout_greedy(q, key, initial, params))
+    return out if padded == n else jax.tree.map(lambda a: a[:n], out)
+
+
+@partial(jax.jit, static_argnames=("n_bins",))
+def _returns(weights: jax.Array, bins: jax.Array, valid: jax.Array, n_bins: int) -> jax.Array:
+    """(E,) undiscounted returns sum_{t>=1} w·phi(s_t) of E episodes (bins (E, T+1, n_sensors))."""
+    rewards = linear_reward(weights, bins[:, 1:], n_bins)  # (E, T)
+    return jnp.sum(jnp.where(valid[:, 1:], rewards, 0.0), axis=1)
 
 
 class ValidationScore(NamedTuple):
@@ -71,12 +89,15 @@ class ValidationScore(NamedTuple):
 
 
 def greedy_validation(
-    q: QNetwork, weights: jax.Array, params: SimParams, *, episodes: int, seed: int
+    q: QNetwork, weights: jax.Array, params: SimParams, *, episodes: int, seed: int, pad: bool = True
 ) -> ValidationScore:
-    """The greedy policy on `episodes` random roads of `seed` (`DQNConfig.validation_episodes`)."""
-    returns, collided = _greedy_returns(q, weights, jax.random.key(seed), params, episodes)
+    """The greedy policy on `episodes` random roads of `seed` (`DQNConfig.validation_episodes`);
+    `pad` as in `rollout_greedy`."""
+    k_init, k_run = jax.random.split(jax.random.key(seed))
+    out = rollout_greedy(q, k_run, random_scenarios(k_init, episodes, params), params, pad=pad)
+    returns = _returns(weights, out.bins, out.valid, params.n_bins)
     return ValidationScore(
-        mean_return=float(jnp.mean(returns)), collision_free=float(1.0 - jnp.mean(collided))
+        mean_return=float(jnp.mean(returns)), collision_free=float(1.0 - jnp.mean(out.collision))
     )
 
 

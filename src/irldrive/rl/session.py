@@ -178,7 +178,9 @@ def train(
             new_state, m = chunk(state, w, budget_arr)
             jax.block_until_ready(new_state)
             seconds = time.perf_counter() - t0
-            state, scores, kept = _validate(_average(new_state, config), w, config, train_params, budget)
+            state, scores, kept = _validate(
+                _average(new_state, config), w, config, train_params, budget, pad=train_params == params
+            )
             n_chunks += 1
             record = chunk_record(
                 m,
@@ -220,13 +222,15 @@ def _average(state: TrainState, config: DQNConfig) -> TrainState:
 
 
 def _validate(
-    state: TrainState, w: jax.Array, config: DQNConfig, params: SimParams, budget: int
+    state: TrainState, w: jax.Array, config: DQNConfig, params: SimParams, budget: int, *, pad: bool
 ) -> tuple[TrainState, dict[str, ValidationScore], str | None]:
     """After a chunk: if it is validated (`DQNConfig.validates_at`), score the online network and (with
     `snapshot_average`) the average of the chunk networks on the validation roads, and keep the one of
     them that is at least as good as the best so far (`DQNConfig.validation_metric`; ties keep the
     later one, the average after the online network). Returns (state, the scores by candidate name,
-    "online" or "average" if one of this chunk's networks became the best, else None)."""
+    "online" or "average" if one of this chunk's networks became the best, else None). pad: run the
+    validation in the batches of the run's other rollouts (`irldrive.rl.policy.ROLLOUT_BATCH`), which
+    share its program only where the training traffic is the simulator's own."""
     if not config.validates_at(int(state.step), budget):
         return state, {}, None
     candidates = {"online": state.online}
@@ -236,7 +240,7 @@ def _validate(
     kept = None
     for name, network in candidates.items():
         score = greedy_validation(
-            network, w, params, episodes=config.validation_episodes, seed=config.validation_seed
+            network, w, params, episodes=config.validation_episodes, seed=config.validation_seed, pad=pad
         )
         scores[name] = score
         safety = score.collision_free if config.validation_metric == "collisions" else 0.0
