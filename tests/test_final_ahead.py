@@ -59,6 +59,25 @@ def test_the_final_agent_trained_ahead_is_the_one_trained_after_the_loop(
     assert [r.read_text().count("\n") for r in records] == [4, 4]
 
 
+def test_a_loop_that_ends_before_its_last_step_gets_its_final_agent_here(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The process starts one RL step early and waits; a loop that stops there (t <= epsilon) never
+    # starts its session, so `finish` ends the waiting process and trains the agent in this one.
+    monkeypatch.setattr(final_ahead, "spare_cores", lambda threads: True)
+    calls: list[Path] = []
+    monkeypatch.setattr(
+        final_ahead, "train_final_agent", lambda config, history, out, **kw: calls.append(out)
+    )
+    config = load_experiment(None, SETS)
+    ahead = final_ahead.FinalAgentAhead(config, tmp_path)
+    ahead.on_rl_step(1)
+    assert not ahead.started
+    ahead.finish(_finished_loop(tmp_path), progress=False, log=lambda s: None)
+    assert calls == [tmp_path] and not ahead.started
+    assert not (tmp_path / "final").exists()  # the waiting process wrote nothing
+
+
 @pytest.mark.parametrize(
     ("setting", "enabled"),
     [("", True), ("irl.method=max_margin", True), ("irl.final_policy=closest", False),

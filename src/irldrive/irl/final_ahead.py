@@ -30,6 +30,7 @@ import os
 import signal
 import sys
 from collections.abc import Callable
+from multiprocessing.synchronize import Event as EventType
 from pathlib import Path
 
 from irldrive import jaxcache
@@ -43,15 +44,17 @@ from irldrive.rl.session import training_bar
 
 
 class FinalAgentAhead:
-    """Starts the final agent's session in a second process when the loop's last RL step begins."""
+    """Trains the final agent's session in a second process from the loop's last RL step on."""
 
     def __init__(
         self, config: ExperimentConfig, out: Path, *, on_start: Callable[[], None] | None = None
     ) -> None:
-        """on_start: called when the process starts (`irldrive.warm_up.make_room`)."""
+        """on_start: called when the session starts (`irldrive.warm_up.make_room`)."""
         self.config, self.out = config, Path(out)
         self._on_start = on_start
         self._process: multiprocessing.process.BaseProcess | None = None
+        self._go: EventType | None = None
+        self._training = False
         irl = config.irl
         self._enabled = (
             config.final.retrain
@@ -63,38 +66,49 @@ class FinalAgentAhead:
 
     @property
     def enabled(self) -> bool:
-        """Whether the last RL step starts the process (the module docstring's conditions)."""
+        """Whether the last RL step starts the session (the module docstring's conditions)."""
         return self._enabled
 
     @property
     def started(self) -> bool:
-        """Whether the process was started and not yet finished or stopped (it may have ended)."""
-        return self._process is not None
+        """Whether the session was started and not yet finished or stopped (it may have ended)."""
+        return self._training
 
     def on_rl_step(self, i: int) -> None:
-        """The loop's hook: at its last RL step, start the final agent's session beside it."""
-        if not self._enabled or self._process is not None or i != self.config.irl.iterations:
+        """The loop's hook: at the last RL step but one, start the process (its Python and JAX take a
+        few seconds to load), and at the last, start the session there."""
+        last = self.config.irl.iterations
+        if not self._enabled or i < last - 1 or self._training:
             return
         if (final_rl_dir(self.out) / "q_network.npz").exists():
             return  # trained already (a resumed run)
-        self._process = multiprocessing.get_context("spawn").Process(
-            target=_train_ahead,
-            args=(self.config, self.out, i, xla_threads()),
-            name="irldrive-final-agent",
-            daemon=True,
-        )
-        self._process.start()
-        if self._on_start is not None:
-            self._on_start()
+        if self._process is None:
+            context = multiprocessing.get_context("spawn")
+            self._go = context.Event()
+            self._process = context.Process(
+                target=_train_ahead,
+                args=(self.config, self.out, last, xla_threads(), self._go),
+                name="irldrive-final-agent",
+                daemon=True,
+            )
+            self._process.start()
+        if i == last:
+            assert self._go is not None
+            self._go.set()
+            self._training = True
+            if self._on_start is not None:
+                self._on_start()
 
     def finish(
         self, history: IRLHistory, *, progress: bool = True, log: Callable[[str], None] = print
     ) -> QNetwork:
-        """`train_final_agent(config, history, out)`, after waiting for the process if one runs."""
-        if self._process is not None:
+        """`train_final_agent(config, history, out)`, after waiting for the session if it runs."""
+        if not self._training:
+            self.stop()  # a process that waits for a last RL step that did not come
+        elif self._process is not None:
             self._wait(progress)
             code = self._process.exitcode
-            self._process = None
+            self._process, self._training = None, False
             if code != 0:
                 log(f"final agent: its second process ended with exit code {code}; continuing it here")
         return train_final_agent(self.config, history, self.out, progress=progress, log=log)
@@ -130,17 +144,19 @@ class FinalAgentAhead:
         if self._process.is_alive():
             self._process.terminate()
             self._process.join()
-        self._process = None
+        self._process, self._training = None, False
 
 
-def _train_ahead(config: ExperimentConfig, out: Path, i: int, threads: int | None) -> None:
-    """The process: the final agent's session, quietly; any failure is left to the parent, which
-    continues the session from its checkpoint and reports the error itself."""
-    limit_xla_threads(threads, offset=threads or 0)
-    jaxcache.enable_compilation_cache()
+def _train_ahead(config: ExperimentConfig, out: Path, i: int, threads: int | None, go: EventType) -> None:
+    """The process: loaded, it waits for `go`, then trains the final agent's session on the reward
+    of iteration i, quietly; any failure is left to the parent, which continues the session from its
+    checkpoint and reports the error itself."""
     try:
+        limit_xla_threads(threads, offset=threads or 0)
+        jaxcache.enable_compilation_cache()
+        go.wait()
         train_final_session(config, out, i, progress=False, log=lambda _: None)
     except KeyboardInterrupt:
-        sys.exit(130)  # the session wrote its checkpoint
+        sys.exit(130)  # stopped; a session writes its checkpoint first
     except Exception:
         sys.exit(1)
