@@ -6,10 +6,14 @@ never used: on a fresh machine each of those programs is compiled when first cal
 minutes in all, one after the other on the run's one XLA core. `start_warm_up` instead spawns a
 process on the next core of the affinity mask that runs the same programs once on throwaway inputs
 (one chunk of the RL step's and of the final agent's DQN sessions, with their validation; the
-rollouts that estimate mu(i); the expert's and a random network's rollouts on the held-out and the
-figure scenarios, with the evaluation's metrics), so that they land in JAX's persistent compilation
-cache (`irldrive.jaxcache`) and the run loads them from there. The process writes nothing but that
-cache and changes no result; it is skipped when the cache is off or XLA has every core already.
+greedy rollouts that estimate mu(i), whose program every greedy rollout of the run shares; the
+expert's rollouts on the held-out and the figure scenarios, compiled without being run, since 200 of
+its episodes take longer to run than to compile, and the evaluation's metrics), so that they land in
+JAX's persistent compilation cache (`irldrive.jaxcache`) and the run loads them from there. The
+process writes nothing but that cache and changes no result; it is skipped when the cache is off,
+XLA has every core already, or IRLDRIVE_HELPERS is "off". When the final agent starts training in its own
+process (`irldrive.irl.final_ahead`), `make_room` asks this one to end after its current program:
+that process needs the core more, and the run, which then waits for it, compiles what is left.
 Measured on a 2-core AMD EPYC (2026-12-17, `irldrive reproduce` on an empty cache, one run each, the
 machine's speed varying by 10-20 s between runs): 4m34s without it, 3m29s with the final agent's and
 the evaluation's programs warmed, 3m12s with the RL step's too; with a warm cache 2m21s. Once no
@@ -22,7 +26,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import functools
 import multiprocessing
 import multiprocessing.process
 from collections.abc import Callable
@@ -113,14 +116,8 @@ def _evaluation_programs(config: ExperimentConfig) -> list[Callable[[ExperimentC
     from irldrive.data.feature_expectations import feature_expectations_from_batch
     from irldrive.eval.evaluate import driving_metrics, figure_scenarios, held_out_scenarios
     from irldrive.experts.scripted import scripted_policy
-    from irldrive.rl.policy import rollout_greedy
-    from irldrive.rl.state import init_train_state
     from irldrive.sim.collision_sight import struck_car_views
     from irldrive.sim.rollout import rollout_episodes
-
-    @functools.cache
-    def network() -> Any:  # the shapes of every agent's network
-        return init_train_state(config.dqn, config.sim).online
 
     def expert() -> Any:
         return scripted_policy(config.demos.expert, config.sim)
@@ -141,16 +138,12 @@ def _evaluation_programs(config: ExperimentConfig) -> list[Callable[[ExperimentC
         lowered.compile()
         metrics(jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), lowered.out_info))
 
-    def held_out_agent(_: ExperimentConfig) -> None:
-        metrics(rollout_greedy(network(), *held_out_scenarios(config), config.sim))
-
     def figure_expert(_: ExperimentConfig) -> None:
         rollout_episodes.lower(expert(), *figure_scenarios(config), config.sim).compile()
 
-    def figure_agent(_: ExperimentConfig) -> None:
-        rollout_greedy(network(), *figure_scenarios(config), config.sim)
-
-    return [held_out_expert, held_out_agent, figure_expert, figure_agent]
+    # The agents' rollouts share the program of the loop's mu estimates (`ROLLOUT_BATCH`), and their
+    # metrics the expert's (the same shapes).
+    return [held_out_expert, figure_expert]
 
 
 def stop(warm_up: WarmUp | None) -> None:

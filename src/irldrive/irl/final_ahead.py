@@ -3,22 +3,25 @@
 The final agent (`irldrive.irl.final_agent`) is a fresh DQN session on w(N), the reward of the loop's
 last RL step (`irl.final_policy = "last"`), and w(N) is written before that step trains. Nothing of
 the session depends on what the loop does after that, so `FinalAgentAhead.on_rl_step` (the loop's
-`on_rl_step` hook) starts it at step N in a process of its own, with XLA on the next core of the
-affinity mask, as `irldrive.warm_up` does; meanwhile this process trains RL step N, estimates mu(N),
-and (`irldrive reproduce`) evaluates the expert and the loop's policy and draws the loop's figures.
-`finish` then waits for the process, showing the session's progress from its metrics.jsonl, and
-reads the session back through `train_final_agent`, which continues it here from its checkpoint if
-the process did not finish (killed, or failed: the error then comes from this process, as a run
-without the second process would give it).
+`on_rl_step` hook) starts a process at step N - 1 (loading Python and JAX takes seconds) that waits
+until step N begins and then trains the session, with XLA on the next core of the affinity mask, as
+`irldrive.warm_up` does; meanwhile this process trains RL step N, estimates mu(N), and (`irldrive
+reproduce`) evaluates the expert and the loop's policy and draws the loop's figures. `finish` then
+waits for the process, showing the session's progress from its metrics.jsonl, and reads the session
+back through `train_final_agent`, which continues it here from its checkpoint if the process did not
+finish (killed, or failed: the error then comes from this process, as a run without the second
+process would give it).
 
 The session is the same program on the same inputs on one XLA thread wherever it runs, so its
-network is bit-identical to the one trained after the loop (tested). On a 2-core AMD EPYC
-(2026-12-17) it takes `irldrive reproduce` from ~2m35s to ~2m10s.
+network is bit-identical to the one trained after the loop (tested; the paper run's networks,
+metrics and evaluation.json too). On a 2-core AMD EPYC (2026-12-17) `irldrive reproduce` with the
+compilation cache filled took 2m14s-2m20s against 2m56s in one process (`IRLDRIVE_HELPERS=off`, at
+the machine's slower speed), and 2m35s-2m51s on a fresh machine against 2m35s-3m16s before.
 
 It runs only where it cannot change a result and has a core to run on: the final agent is trained
 (`final.retrain`) on the last RL step's reward, the loop runs all its iterations (a loop that stops
-on epsilon never calls the hook for the last one), XLA runs on fewer than half of the process's
-cores (`irldrive.cpu_threads`), and IRLDRIVE_HELPERS is not "off".
+on epsilon never calls the hook for the last one, and the waiting process is ended), XLA runs on at
+most half of the process's cores (`irldrive.cpu_threads`), and IRLDRIVE_HELPERS is not "off".
 """
 
 from __future__ import annotations
