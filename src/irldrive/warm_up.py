@@ -28,6 +28,7 @@ import contextlib
 import dataclasses
 import multiprocessing
 import multiprocessing.process
+import os
 from collections.abc import Callable
 from multiprocessing.synchronize import Event as EventType
 from typing import Any
@@ -65,11 +66,16 @@ def start_warm_up(config: ExperimentConfig) -> WarmUp | None:
 
 
 def make_room(warm_up: WarmUp | None) -> None:
-    """Ask the process to end after the program it is compiling: the final agent's process
-    (`irldrive.irl.final_ahead`) needs the core more, and the run, which then waits for that
-    process, has the time to compile the evaluation's programs itself."""
-    if warm_up is not None:
-        warm_up.enough.set()
+    """Ask the process to end after the program it is compiling, and lower its priority meanwhile:
+    the final agent's process (`irldrive.irl.final_ahead`) needs the core more, and the run, which
+    then waits for that process, has the time to compile the evaluation's programs itself. (Not
+    terminated: killed while it writes a program into the cache, it would leave a broken entry.)"""
+    if warm_up is None:
+        return
+    warm_up.enough.set()
+    if warm_up.process.pid is not None and hasattr(os, "setpriority"):
+        with contextlib.suppress(OSError):
+            os.setpriority(os.PRIO_PROCESS, warm_up.process.pid, 19)
 
 
 def _warm_up(config: ExperimentConfig, threads: int, enough: EventType) -> None:
