@@ -15,8 +15,8 @@ process would give it).
 The session is the same program on the same inputs on one XLA thread wherever it runs, so its
 network is bit-identical to the one trained after the loop (tested; the paper run's networks,
 metrics and evaluation.json too). On a 2-core AMD EPYC (2026-12-17) `irldrive reproduce` with the
-compilation cache filled took 2m14s-2m20s against 2m56s in one process (`IRLDRIVE_HELPERS=off`, at
-the machine's slower speed), and 2m35s-2m51s on a fresh machine against 2m35s-3m16s before.
+compilation cache filled took 2m08s-2m20s against 2m56s in one process (`IRLDRIVE_HELPERS=off`, at
+the machine's slower speed), and 2m35s-2m55s on a fresh machine against 2m35s-3m16s before.
 
 It runs only where it cannot change a result and has a core to run on: the final agent is trained
 (`final.retrain`) on the last RL step's reward, the loop runs all its iterations (a loop that stops
