@@ -96,8 +96,9 @@ def train_final_session(
     dqn, params = config.final.dqn, config.sim
     atomic_save_npy(rl_dir.parent / "weights.npy", w)
     reward = nonnegative_reward(w, params.n_sensors) if config.irl.reward_shift == "nonnegative" else w
-    log(f"final agent: training a fresh DQN on r = w({i})·phi for {dqn.total_steps:,} env steps")
     resume = (rl_dir / CHECKPOINT_DIR / CHECKPOINT_FILE).exists()
+    what = "continuing its DQN session from its checkpoint" if resume else "training a fresh DQN"
+    log(f"final agent: {what} on r = w({i})·phi for {dqn.total_steps:,} env steps")
     if not resume and rl_dir.exists():
         shutil.rmtree(rl_dir)  # killed before its first checkpoint: nothing worth keeping
     result = train(dqn, reward, params, out_dir=rl_dir, resume=resume, progress=progress)
