@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import multiprocessing
 import multiprocessing.process
 import os
@@ -85,39 +86,41 @@ def _warm_up(config: ExperimentConfig, threads: int, enough: EventType) -> None:
     with contextlib.suppress(Exception, KeyboardInterrupt):
         limit_xla_threads(threads, offset=threads)
         jaxcache.enable_compilation_cache()
-        stages = [_loop_programs, *([_final_agent_programs] if config.final.retrain else [])]
-        for stage in [*stages, *_evaluation_programs(config)]:
+        steps: list[Callable[[], Any]] = [functools.partial(_loop_programs, config)]
+        if config.final.retrain:
+            steps.append(functools.partial(_final_agent_programs, config))
+        for step in [*steps, *_evaluation_programs(config)]:
             if enough.is_set():
                 return
-            stage(config)
+            step()
 
 
-def _one_chunk_session(dqn: DQNConfig, config: ExperimentConfig) -> None:
-    """A session of one chunk of `dqn`: its training chunk, and its validation (epsilon decays within)."""
+def _one_chunk_session(dqn: DQNConfig, config: ExperimentConfig) -> Any:
+    """A session of one chunk of `dqn`: its training chunk, and its validation (epsilon decays within).
+    Returns its network."""
     from irldrive.rl.session import train
 
     one_chunk = dataclasses.replace(dqn, total_steps=dqn.chunk_iterations * dqn.n_envs)
-    train(one_chunk, np.ones(config.sim.n_features, np.float32), config.sim)
+    return train(one_chunk, np.ones(config.sim.n_features, np.float32), config.sim).q_network
 
 
 def _loop_programs(config: ExperimentConfig) -> None:
     """The RL step's session (the first long compilation the loop meets, after iteration 0, which the
     warm-up cannot overtake) and the rollouts that estimate mu(i)."""
     from irldrive.rl.policy import rollout_greedy
-    from irldrive.rl.state import init_train_state
     from irldrive.sim.scenarios import random_scenarios
 
-    _one_chunk_session(config.dqn, config)
+    network = _one_chunk_session(config.dqn, config)
     k_init, k_run = jax.random.split(jax.random.key(0))
     roads = random_scenarios(k_init, config.irl.mu_episodes, config.sim)
-    rollout_greedy(init_train_state(config.dqn, config.sim).online, k_run, roads, config.sim)
+    rollout_greedy(network, k_run, roads, config.sim)
 
 
 def _final_agent_programs(config: ExperimentConfig) -> None:
     _one_chunk_session(config.final.dqn, config)
 
 
-def _evaluation_programs(config: ExperimentConfig) -> list[Callable[[ExperimentConfig], None]]:
+def _evaluation_programs(config: ExperimentConfig) -> list[Callable[[], None]]:
     """The evaluation's and the report's programs, as steps (`make_room` can stop between them)."""
     from irldrive.data.feature_expectations import feature_expectations_from_batch
     from irldrive.eval.evaluate import driving_metrics, figure_scenarios, held_out_scenarios
@@ -137,14 +140,14 @@ def _evaluation_programs(config: ExperimentConfig) -> list[Callable[[ExperimentC
             absorbing=config.dqn.absorbing_collisions,
         )
 
-    def held_out_expert(_: ExperimentConfig) -> None:
+    def held_out_expert() -> None:
         # compiled, not run (200 of the expert's episodes take longer to run than to compile); its
         # metrics' programs compiled on zeros of the batch's shapes
         lowered = rollout_episodes.lower(expert(), *held_out_scenarios(config), config.sim)
         lowered.compile()
         metrics(jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), lowered.out_info))
 
-    def figure_expert(_: ExperimentConfig) -> None:
+    def figure_expert() -> None:
         rollout_episodes.lower(expert(), *figure_scenarios(config), config.sim).compile()
 
     # The agents' rollouts share the program of the loop's mu estimates (`ROLLOUT_BATCH`), and their

@@ -43,6 +43,7 @@ from irldrive.irl.final_agent import final_rl_dir, train_final_agent, train_fina
 from irldrive.irl.loop import IRLHistory
 from irldrive.rl.monitor import METRICS_FILE, read_metrics
 from irldrive.rl.network import QNetwork
+from irldrive.rl.policy import Q_NETWORK_FILE
 from irldrive.rl.session import training_bar
 
 
@@ -83,7 +84,7 @@ class FinalAgentAhead:
         last = self.config.irl.iterations
         if not self._enabled or i < last - 1 or self._training:
             return
-        if (final_rl_dir(self.out) / "q_network.npz").exists():
+        if (final_rl_dir(self.out) / Q_NETWORK_FILE).exists():
             return  # trained already (a resumed run)
         if self._process is None:
             context = multiprocessing.get_context("spawn")
