@@ -1,5 +1,9 @@
 """The `irldrive` command. Each subcommand lives in `irldrive.commands.<name>` and exposes
-`add_parser(subparsers)`; this module only wires them and turns user errors into one line."""
+`add_parser(subparsers)`; this module only wires them and turns user errors into one line.
+
+It imports nothing heavy itself: the subcommands' modules (JAX, matplotlib: seconds on a small CPU)
+are imported inside `main`, so that a Ctrl-C while they load ends as any other interrupt does, in
+one line and exit code 130, not with a traceback."""
 
 from __future__ import annotations
 
@@ -8,9 +12,7 @@ import importlib
 import sys
 
 from irldrive import __version__
-from irldrive.cpu_threads import limit_xla_threads, requested_threads
 from irldrive.errors import UserError
-from irldrive.jaxcache import enable_compilation_cache
 
 # Subcommand modules, in the order `irldrive --help` lists them.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -41,9 +43,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
     try:
+        args = build_parser().parse_args(argv)
+        from irldrive.cpu_threads import limit_xla_threads, requested_threads
+        from irldrive.jaxcache import enable_compilation_cache
+
         limit_xla_threads(requested_threads())
         enable_compilation_cache()
         return int(args.func(args) or 0)

@@ -27,7 +27,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
-import multiprocessing
 import multiprocessing.process
 import os
 from collections.abc import Callable
@@ -40,6 +39,7 @@ import numpy as np
 from irldrive import jaxcache
 from irldrive.cpu_threads import helpers_allowed, limit_xla_threads, spare_cores, xla_threads
 from irldrive.experiment import ExperimentConfig
+from irldrive.helper_process import spawn_context, start_ignoring_interrupts
 from irldrive.rl.config import DQNConfig
 
 
@@ -57,12 +57,12 @@ def start_warm_up(config: ExperimentConfig) -> WarmUp | None:
     threads = xla_threads()
     if jaxcache.cache_dir() is None or not helpers_allowed() or not spare_cores(threads):
         return None
-    context = multiprocessing.get_context("spawn")
+    context = spawn_context()
     enough = context.Event()
     process = context.Process(
         target=_warm_up, args=(config, threads, enough), name="irldrive-warm-up", daemon=True
     )
-    process.start()
+    start_ignoring_interrupts(process)  # a Ctrl-C reaches the run, which `stop`s this process
     return WarmUp(process, enough)
 
 
@@ -82,8 +82,8 @@ def make_room(warm_up: WarmUp | None) -> None:
 def _warm_up(config: ExperimentConfig, threads: int, enough: EventType) -> None:
     """The process: XLA on the cores after the parent's, the persistent cache on, the programs run
     until `enough` is set. Quiet whatever happens: it is an optimisation, and the run reports any
-    error itself."""
-    with contextlib.suppress(Exception, KeyboardInterrupt):
+    error itself. It ignores SIGINT (`irldrive.helper_process`): on a Ctrl-C the run `stop`s it."""
+    with contextlib.suppress(Exception):
         limit_xla_threads(threads, offset=threads)
         jaxcache.enable_compilation_cache()
         steps: list[Callable[[], Any]] = [functools.partial(_loop_programs, config)]

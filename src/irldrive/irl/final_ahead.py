@@ -27,7 +27,6 @@ most half of the process's cores (`irldrive.cpu_threads`), and IRLDRIVE_HELPERS 
 from __future__ import annotations
 
 import contextlib
-import multiprocessing
 import multiprocessing.process
 import os
 import signal
@@ -39,6 +38,7 @@ from pathlib import Path
 from irldrive import jaxcache
 from irldrive.cpu_threads import helpers_allowed, limit_xla_threads, spare_cores, xla_threads
 from irldrive.experiment import ExperimentConfig
+from irldrive.helper_process import accept_interrupts, spawn_context, start_ignoring_interrupts
 from irldrive.irl.final_agent import final_rl_dir, train_final_agent, train_final_session
 from irldrive.irl.loop import IRLHistory
 from irldrive.rl.monitor import METRICS_FILE, read_metrics
@@ -87,7 +87,7 @@ class FinalAgentAhead:
         if (final_rl_dir(self.out) / Q_NETWORK_FILE).exists():
             return  # trained already (a resumed run)
         if self._process is None:
-            context = multiprocessing.get_context("spawn")
+            context = spawn_context()
             self._go = context.Event()
             self._process = context.Process(
                 target=_train_ahead,
@@ -95,7 +95,7 @@ class FinalAgentAhead:
                 name="irldrive-final-agent",
                 daemon=True,
             )
-            self._process.start()
+            start_ignoring_interrupts(self._process)
         if i == last:
             assert self._go is not None
             self._go.set()
@@ -136,12 +136,15 @@ class FinalAgentAhead:
                 bar.stop()
 
     def stop(self) -> None:
-        """End the process if it still runs (this process was interrupted or failed): interrupted as
-        Ctrl-C would, it writes its checkpoint, so `--resume` continues the session; after 10 s it is
-        terminated."""
+        """End the process if it still runs (this process was interrupted or failed): a session is
+        interrupted as Ctrl-C would (it writes its checkpoint, so `--resume` continues it) and
+        terminated after 10 s; a process still waiting for the last RL step, which holds nothing, is
+        terminated at once."""
         if self._process is None:
             return
-        if self._process.is_alive() and self._process.pid is not None:
+        if not self._training:
+            self._process.terminate()
+        elif self._process.is_alive() and self._process.pid is not None:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(self._process.pid, signal.SIGINT)
         self._process.join(timeout=10.0)
@@ -154,8 +157,10 @@ class FinalAgentAhead:
 def _train_ahead(config: ExperimentConfig, out: Path, i: int, threads: int | None, go: EventType) -> None:
     """The process: loaded, it waits for `go`, then trains the final agent's session on the reward
     of iteration i, quietly; any failure is left to the parent, which continues the session from its
-    checkpoint and reports the error itself."""
+    checkpoint and reports the error itself. Started with SIGINT ignored (`irldrive.helper_process`),
+    it takes interrupts from here on."""
     try:
+        accept_interrupts()
         limit_xla_threads(threads, offset=threads or 0)
         jaxcache.enable_compilation_cache()
         go.wait()
