@@ -16,7 +16,8 @@ from irldrive.cli import main
 from irldrive.commands.benchmark_irl import parse_demos, parse_methods, parse_seeds
 from irldrive.errors import UserError
 from irldrive.groundtruth import benchmark, experts
-from irldrive.groundtruth.benchmark import BCSettings, aggregate, load_config, plan
+from irldrive.groundtruth.benchmark import aggregate, plan
+from irldrive.groundtruth.settings import BCSettings, load_config
 from irldrive.rl.network import init_q_network
 from irldrive.sim.params import SimParams
 

@@ -23,18 +23,9 @@ from rich.table import Table
 
 from irldrive.commands.common import add_config_arguments
 from irldrive.errors import UserError
-from irldrive.groundtruth.benchmark import (
-    METHODS,
-    QUICK_DEMOS,
-    QUICK_SEEDS,
-    TRAFFIC,
-    TRUE_REWARD,
-    Benchmark,
-    aggregate,
-    load_config,
-    plan,
-)
+from irldrive.groundtruth.benchmark import METHODS, TRAFFIC, TRUE_REWARD, Benchmark, aggregate, plan
 from irldrive.groundtruth.catalog import resolve_reward, shipped_rewards
+from irldrive.groundtruth.settings import QUICK_DEMOS, QUICK_SEEDS, load_config
 from irldrive.io import atomic_write_text
 from irldrive.render.drawing import new_figure, save_figure
 

@@ -33,7 +33,7 @@ import json
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -41,13 +41,13 @@ import jax
 import numpy as np
 
 from irldrive.baselines.bc import train_bc
-from irldrive.config import apply_overrides, from_dict, merge_tables, read_toml, to_dict
+from irldrive.config import to_dict
 from irldrive.data.feature_expectations import feature_expectations_from_batch
 from irldrive.data.trajectories import Trajectories
 from irldrive.errors import UserError
 from irldrive.experiment import ExperimentConfig, experiment_to_dict
 from irldrive.groundtruth import experts
-from irldrive.groundtruth.experts import EXPERT_DQN, EXPERT_SELECTION, ExpertSelection, expert_key
+from irldrive.groundtruth.experts import expert_key
 from irldrive.groundtruth.score import (
     Agent,
     Evaluation,
@@ -58,11 +58,11 @@ from irldrive.groundtruth.score import (
     reference,
     score,
 )
+from irldrive.groundtruth.settings import BenchmarkConfig
 from irldrive.groundtruth.traffic import harder_traffic
 from irldrive.io import atomic_write_text
 from irldrive.irl.final_agent import loop_agent
 from irldrive.irl.loop import final_choice, run_irl
-from irldrive.rl.config import DQNConfig
 from irldrive.rl.network import QNetwork
 from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE, rollout_greedy
 from irldrive.rl.session import train
@@ -77,117 +77,9 @@ TRUE_REWARD = "true_reward"
 """The reference that learns from w* instead of demonstrations (its rows have demos = 0)."""
 TRAFFIC = ("normal", "harder")
 """The held-out traffic settings: the demonstrations' own, and `traffic.harder_traffic`."""
-OWN_SECTIONS = ("bc", "expert", "expert_selection")
-"""Config sections of the benchmark itself; every other section is the ExperimentConfig's."""
 SETTINGS_FILE = "benchmark.json"
 RESULT_FILE = "result.json"
 LOG_FILE = "benchmark.log"
-
-
-@dataclass(frozen=True)
-class BCSettings:
-    """Behaviour cloning's training budget (`[bc]`)."""
-
-    epochs: int = 20
-    """Passes over the (state, action) pairs ..."""
-    min_updates: int = 1000
-    """... but at least this many Adam steps, so a single demonstration is still fitted."""
-    batch_size: int = 256
-    """Pairs per minibatch (fewer when the data holds fewer)."""
-    learning_rate: float = 1e-3
-    """Adam step size."""
-
-    def __post_init__(self) -> None:
-        for name in ("epochs", "min_updates", "batch_size"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        if not (self.learning_rate > 0 and math.isfinite(self.learning_rate)):
-            raise ValueError(f"learning_rate must be a positive number, got {self.learning_rate!r}")
-
-    def epochs_for(self, pairs: int) -> int:
-        """Epochs over `pairs` (state, action) pairs: `epochs`, raised to reach `min_updates`."""
-        batch = min(self.batch_size, pairs)
-        return max(self.epochs, math.ceil(self.min_updates * batch / max(pairs, 1)))
-
-
-@dataclass(frozen=True)
-class BenchmarkConfig:
-    """The benchmark's own settings: the expert's training (`[expert]`, a DQNConfig, and
-    `[expert_selection]`) and behaviour cloning (`[bc]`)."""
-
-    bc: BCSettings = field(default_factory=BCSettings)
-    expert: DQNConfig = field(default_factory=lambda: EXPERT_DQN)
-    expert_selection: ExpertSelection = field(default_factory=lambda: EXPERT_SELECTION)
-
-
-# --quick: tiny budgets for the test suite. The expert's DQN equals the IRL step's but for its budget,
-# so both share one compiled training chunk; every rollout batch holds 8 roads (one compilation).
-_QUICK_DQN: dict[str, Any] = {
-    "hidden": [32, 32],
-    "n_envs": 8,
-    "learning_starts": 0,
-    "n_step": 1,  # the expert's, so the two still share one compilation
-    "buffer_size": 4096,
-    "batch_size": 32,
-    "chunk_steps": 400,
-    "target_update_interval": 50,
-    "tau": 1.0,
-    "learning_rate": 1e-3,
-    "checkpoint_every": 1,
-}
-QUICK_SETTINGS: dict[str, Any] = {
-    "sim": {"max_steps": 60},
-    "dqn": dict(_QUICK_DQN),
-    "irl": {"iterations": 2, "rl_iterations": 50, "mu_episodes": 8},
-    "eval": {"episodes": 8},
-    "expert": {**_QUICK_DQN, "total_steps": 1600},
-    "expert_selection": {"seeds": 1, "validation_episodes": 8},
-    "bc": {"epochs": 2, "min_updates": 64, "batch_size": 16},
-}
-QUICK_DEMOS = (1, 2)
-QUICK_SEEDS = 1
-
-
-def load_config(
-    path: Path | None, overrides: Sequence[str], *, quick: bool = False
-) -> tuple[ExperimentConfig, BenchmarkConfig]:
-    """The experiment config and the benchmark's own from a TOML file (None: defaults), the quick
-    settings over it when `quick`, then `section.field=value` overrides. UserError on bad input,
-    naming the file and field; also when the expert's discount differs from the score's (dqn.gamma)."""
-    data: dict[str, Any] = read_toml(path) if path is not None else {}
-    if quick:
-        data = merge_tables(data, QUICK_SETTINGS)
-    data = apply_overrides(data, list(overrides))
-    where = str(path) if path is not None else "config"
-    own = {k: data.pop(k) for k in OWN_SECTIONS if k in data}
-    # Methods are scored by the loop's own final policy at the loop's budget (as the DQN on w*).
-    data = merge_tables({"final": {"retrain": False}}, data)
-    # Unset fields of the expert's sections keep the experts module's defaults, not DQNConfig's.
-    own["expert"] = {**to_dict(EXPERT_DQN), **_table(own.get("expert", {}), f"{where}.expert")}
-    own["expert_selection"] = {
-        **to_dict(EXPERT_SELECTION),
-        **_table(own.get("expert_selection", {}), f"{where}.expert_selection"),
-    }
-    config = from_dict(ExperimentConfig, data, where=where)
-    bench = from_dict(BenchmarkConfig, own, where=where)
-    if config.final.retrain:
-        raise UserError(
-            f"{where}: final.retrain must be false here: benchmark-irl scores each method's own final "
-            "policy at the loop's budget, as it does the DQN on w*"
-        )
-    if bench.expert.gamma != config.dqn.gamma:
-        raise UserError(
-            f"{where}: expert.gamma ({bench.expert.gamma}) differs from dqn.gamma ({config.dqn.gamma}); "
-            "the expert must be optimal for the discount the score uses"
-        )
-    return config, bench
-
-
-def _table(value: object, where: str) -> dict[str, Any]:
-    if not isinstance(value, dict):
-        raise UserError(f"{where}: expected a table, got {value!r}")
-    return value
 
 
 class RunKey(NamedTuple):
