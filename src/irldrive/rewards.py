@@ -54,10 +54,10 @@ def handmade_weights(params: SimParams) -> np.ndarray:
     in the next lane hides that wall reading, so an outer lane earned it more often than the middle
     one, and the DQN learned to pass two lanes over; without it, and with the wider near band, the
     DQN's collision-free share over training seeds 0-19 rose from 96.9% to 98.1% (400,000 env steps,
-    default traffic; README). Without any centring term (until later that day) the DQN kept to its
+    default traffic; docs/dqn.md). Without any centring term (until later that day) the DQN kept to its
     lane but often 0.3-0.5 m off centre (78.7% of the time within 0.5 m of a lane centre, seeds 0-19
     at 800,000 env steps); the balanced 0.2 of the 15-degree sensors brings that to 97.2% at the same
-    collision-free share (99.1% against 99.2%; README).
+    collision-free share (99.1% against 99.2%; docs/dqn.md).
     """
     w = np.zeros((params.n_sensors, params.n_bins), np.float64)
     angles = np.asarray(params.sensor_angles_deg)

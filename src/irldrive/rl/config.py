@@ -136,7 +136,7 @@ class DQNConfig:
     share of validation episodes without a collision and, among networks equal in that, the mean
     return. A collision ends the episode (it is part of the MDP, not of the reward), so the second
     reads no more than the first does; it matters because a reward w·phi can pay a risky driver more
-    than a safe one (the hand-made reward does: see the README). With the online networks only, on
+    than a safe one (the hand-made reward does: see docs/dqn.md). With the online networks only, on
     the hand-made reward before its centring term (the same 20 sessions, 2026-12-17): 99.0% collision-free against 98.9% by
     the return alone; by 1,000 validation roads instead of 200, 99.1% (40% slower)."""
     seed: int = 0

@@ -1,0 +1,93 @@
+"""Are a learned reward's crashes one network's, or the reward's? Several DQNs trained on the same
+weights, alone and as ensembles acting on their mean (or smallest) Q-values, on the same roads.
+
+    python benchmarks/q_ensemble.py RUN RUN [RUN ...] [--sizes 1,2,4] [--episodes 1000] [--eval-seed 12345]
+
+Each RUN is a trained run directory (`irldrive train --weights W --set dqn.seed=S --out RUN`, one
+per seed). Every combination of `--sizes` runs is driven greedily on the `--episodes` seeded roads
+of `--eval-seed` (the defaults are `irldrive train --eval-episodes 1000`'s, so a single run's line
+matches its own evaluation), acting on the mean Q-values of the members and, for two or more, on the
+smallest (a pessimistic ensemble). It prints each line's collision-free share and what the
+collisions were with. Measured on the paper run's w(6), four seeds (docs/paper_run.md): the
+ensembles are as safe as their average member.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+from collections.abc import Sequence
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from irldrive.cpu_threads import limit_xla_threads
+from irldrive.errors import UserError
+from irldrive.rl.network import QNetwork
+from irldrive.rl.policy import load_run_network
+from irldrive.sim.collision_kinds import CollisionKinds, batch_collision_kinds
+from irldrive.sim.core import Observation
+from irldrive.sim.params import SimParams
+from irldrive.sim.rollout import Policy, rollout_episodes
+from irldrive.sim.scenarios import seeded_road_batches
+from irldrive.sim.state import SimState
+
+
+def ensemble_policy(members: Sequence[QNetwork], combine: str) -> Policy:
+    """Greedy on the members' Q-values combined by "mean" or "min" over the members."""
+
+    def policy(key: jax.Array, state: SimState, obs: Observation) -> jax.Array:
+        del key, state
+        values = jnp.stack([q.q_values_from_bins(obs.bins) for q in members])  # (members, actions)
+        combined = values.mean(axis=0) if combine == "mean" else values.min(axis=0)
+        return jnp.argmax(combined).astype(jnp.int32)
+
+    return policy
+
+
+def drive(policy: Policy, params: SimParams, *, episodes: int, seed: int) -> tuple[int, CollisionKinds]:
+    """Collisions of `policy` on the seeded roads, and what they were with."""
+    run = jax.jit(lambda key, initial: rollout_episodes(policy, key, initial, params))
+    collisions, kinds = 0, np.zeros(len(CollisionKinds._fields), np.int64)
+    for key, initial in seeded_road_batches(seed, episodes, params, batch=500):
+        out = jax.device_get(run(key, initial))
+        collisions += int(np.sum(out.collision))
+        kinds += np.asarray(batch_collision_kinds(out, params))
+    return collisions, CollisionKinds(*(int(k) for k in kinds))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("runs", nargs="+", type=Path, help="trained run directories (one per seed)")
+    ap.add_argument("--sizes", default="1,2,4", help="ensemble sizes, e.g. 1,2,4")
+    ap.add_argument("--episodes", type=int, default=1000)
+    ap.add_argument("--eval-seed", type=int, default=12345)
+    args = ap.parse_args()
+    limit_xla_threads(1)
+    try:
+        loaded = [load_run_network(run) for run in args.runs]
+    except UserError as e:
+        raise SystemExit(f"q_ensemble: error: {e}") from None
+    params = loaded[0][1]
+    if any(p != params for _, p in loaded):
+        raise SystemExit("q_ensemble: error: the runs were trained with different simulator parameters")
+    networks = [q for q, _ in loaded]
+    sizes = [int(s) for s in args.sizes.split(",") if 1 <= int(s) <= len(networks)]
+    print(f"{'members':<16} {'combine':<8} {'collision-free':>14}  wall / car ahead / beside / unseen")
+    for size in sizes:
+        for members in itertools.combinations(range(len(networks)), size):
+            for combine in ("mean",) if size == 1 else ("mean", "min"):
+                policy = ensemble_policy([networks[i] for i in members], combine)
+                collisions, kinds = drive(policy, params, episodes=args.episodes, seed=args.eval_seed)
+                share = 100 * (1 - collisions / args.episodes)
+                print(
+                    f"{','.join(args.runs[i].name for i in members):<16} {combine:<8} {share:>13.1f}%  "
+                    f"{kinds.wall} / {kinds.car_ahead} / {kinds.car_beside} / {kinds.car_unseen}",
+                    flush=True,
+                )
+
+
+if __name__ == "__main__":
+    main()
