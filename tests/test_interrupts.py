@@ -49,10 +49,11 @@ def _interrupt_during_start_up(accept: bool) -> tuple[int | None, float]:
 
 @pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
 def test_a_helper_ignores_an_interrupt_while_it_starts_and_takes_one_once_it_accepts_them(capfd) -> None:  # type: ignore[no-untyped-def]
+    ours = signal.getsignal(signal.SIGINT)  # SIG_IGN where the suite itself runs in the background
     code, _ = _interrupt_during_start_up(accept=True)
     assert code == 130  # the second interrupt, as KeyboardInterrupt in the helper's own code
     assert "Traceback" not in capfd.readouterr().err
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # this process's restored
+    assert signal.getsignal(signal.SIGINT) == ours  # this process's handler restored
 
 
 @pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
@@ -68,7 +69,12 @@ def test_ctrl_c_while_the_command_imports_its_subcommands_ends_in_one_line() -> 
     # -X importtime reports each module once imported. The first one after irldrive.cli is one that
     # main() imports, inside its try (it then loads JAX and matplotlib for a second or more), and the
     # interrupt lands there, as a Ctrl-C would.
-    command = "import sys; from irldrive.cli import main; sys.exit(main(['--version']))"
+    # The handler first, as Python sets it when started from a terminal (a suite run in the background
+    # hands its children SIGINT ignored).
+    command = (
+        "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+        "from irldrive.cli import main; sys.exit(main(['--version']))"
+    )
     child = subprocess.Popen(
         [sys.executable, "-X", "importtime", "-c", command],
         stdout=subprocess.PIPE,
