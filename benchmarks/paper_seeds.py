@@ -6,8 +6,9 @@ the spread.
                                      [--out DIR] [--json]
 
 One paper run is a draw: at the defaults the final agent's collision rate on the 200 held-out
-scenarios moves between about 4% and 14% from one seed to the next, more than most settings change
-it. So a setting of the paper run is judged here over seeds (`--set dqn.seed=S --set irl.seed=S --set
+scenarios moves between about 2% and 6% from one seed to the next (seeds 0-4: 4.5%, 2.0%, 3.0%,
+4.0%, 5.5%), and its largest Table 1 gap between 0.18 and 0.59, more than most settings change
+them. So a setting of the paper run is judged here over seeds (`--set dqn.seed=S --set irl.seed=S --set
 final.dqn.seed=S` for each S of `--seeds`), by the mean collision rate, how many seeds are collision-free (issue 5's bar)
 and how many match the expert's feature expectations within the paper's largest Table 1 gap (0.209).
 Each seed's run directory is `--out`/s<S> (a temporary folder without `--out`), so its figures and
