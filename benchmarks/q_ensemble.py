@@ -17,7 +17,9 @@ from __future__ import annotations
 import argparse
 import itertools
 from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -35,24 +37,38 @@ from irldrive.sim.scenarios import seeded_road_batches
 from irldrive.sim.state import SimState
 
 
-def ensemble_policy(members: Sequence[QNetwork], combine: str) -> Policy:
-    """Greedy on the members' Q-values combined by "mean" or "min" over the members."""
+def stack(members: Sequence[QNetwork]) -> QNetwork:
+    """The members as one network whose every array has a leading (members,) axis."""
+    return jax.tree.map(lambda *leaves: jnp.stack(leaves), *members)
+
+
+def ensemble_policy(stacked: QNetwork, combine: str) -> Policy:
+    """Greedy on the Q-values of `stack`ed members, combined by "mean" or "min" over them."""
 
     def policy(key: jax.Array, state: SimState, obs: Observation) -> jax.Array:
         del key, state
-        values = jnp.stack([q.q_values_from_bins(obs.bins) for q in members])  # (members, actions)
+        values = jax.vmap(lambda q: q.q_values_from_bins(obs.bins))(stacked)  # (members, actions)
         combined = values.mean(axis=0) if combine == "mean" else values.min(axis=0)
         return jnp.argmax(combined).astype(jnp.int32)
 
     return policy
 
 
-def drive(policy: Policy, params: SimParams, *, episodes: int, seed: int) -> tuple[int, CollisionKinds]:
-    """Collisions of `policy` on the seeded roads, and what they were with."""
-    run = jax.jit(lambda key, initial: rollout_episodes(policy, key, initial, params))
+@partial(jax.jit, static_argnames=("combine", "params"))
+def _rollout(stacked: QNetwork, key: jax.Array, initial: SimState, combine: str, params: SimParams) -> Any:
+    # The members are an argument, not a constant of the program: one compilation per ensemble size
+    # and combination rule, not per choice of members.
+    return rollout_episodes(ensemble_policy(stacked, combine), key, initial, params)
+
+
+def drive(
+    members: Sequence[QNetwork], combine: str, params: SimParams, *, episodes: int, seed: int
+) -> tuple[int, CollisionKinds]:
+    """Collisions of the ensemble on the seeded roads, and what they were with."""
+    stacked = stack(members)
     collisions, kinds = 0, np.zeros(len(CollisionKinds._fields), np.int64)
     for key, initial in seeded_road_batches(seed, episodes, params, batch=500):
-        out = jax.device_get(run(key, initial))
+        out = jax.device_get(_rollout(stacked, key, initial, combine, params))
         collisions += int(np.sum(out.collision))
         kinds += np.asarray(batch_collision_kinds(out, params))
     return collisions, CollisionKinds(*(int(k) for k in kinds))
@@ -79,8 +95,13 @@ def main() -> None:
     for size in sizes:
         for members in itertools.combinations(range(len(networks)), size):
             for combine in ("mean",) if size == 1 else ("mean", "min"):
-                policy = ensemble_policy([networks[i] for i in members], combine)
-                collisions, kinds = drive(policy, params, episodes=args.episodes, seed=args.eval_seed)
+                collisions, kinds = drive(
+                    [networks[i] for i in members],
+                    combine,
+                    params,
+                    episodes=args.episodes,
+                    seed=args.eval_seed,
+                )
                 share = 100 * (1 - collisions / args.episodes)
                 print(
                     f"{','.join(args.runs[i].name for i in members):<16} {combine:<8} {share:>13.1f}%  "

@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from irldrive.helper_process import accept_interrupts, spawn_context, start_ignoring_interrupts
+from irldrive.helper_process import accept_interrupts, spawn_context, start_helper
 
 
 def _helper(go, ready, accept: bool) -> None:  # type: ignore[no-untyped-def]
@@ -31,8 +31,7 @@ def _helper(go, ready, accept: bool) -> None:  # type: ignore[no-untyped-def]
 def _interrupt_during_start_up(accept: bool) -> tuple[int | None, float]:
     context = spawn_context()
     go, ready = context.Event(), context.Event()
-    process = context.Process(target=_helper, args=(go, ready, accept), daemon=True)
-    start_ignoring_interrupts(process)
+    process = start_helper(_helper, (go, ready, accept), name="test-helper")
     assert process.pid is not None
     os.kill(process.pid, signal.SIGINT)  # while the child is still loading (or waits for go)
     go.set()

@@ -17,25 +17,31 @@ import multiprocessing.context
 import multiprocessing.process
 import signal
 import threading
+from collections.abc import Callable
 
 
 def spawn_context() -> multiprocessing.context.SpawnContext:
     """The start method of every helper: a fresh interpreter (a forked one would inherit JAX's
-    threads, which fork does not copy)."""
+    threads, which fork does not copy). Make a helper's events and queues from it."""
     return multiprocessing.get_context("spawn")
 
 
-def start_ignoring_interrupts(process: multiprocessing.process.BaseProcess) -> None:
-    """`process.start()`, the child starting with SIGINT ignored. This process ignores it too for the
-    milliseconds the start takes (a Ctrl-C exactly then is lost; pressed again, it lands)."""
+def start_helper(
+    target: Callable[..., object], args: tuple[object, ...], *, name: str
+) -> multiprocessing.process.BaseProcess:
+    """Start `target(*args)` in a daemon helper process whose SIGINT is ignored until it calls
+    `accept_interrupts`. This process ignores SIGINT too for the milliseconds the start takes (a
+    Ctrl-C exactly then is lost; pressed again, it lands)."""
+    process = spawn_context().Process(target=target, args=args, name=name, daemon=True)
     if threading.current_thread() is not threading.main_thread():
         process.start()  # only the main thread may set a handler (and only it gets KeyboardInterrupt)
-        return
+        return process
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         process.start()
     finally:
         signal.signal(signal.SIGINT, previous if previous is not None else signal.default_int_handler)
+    return process
 
 
 def accept_interrupts() -> None:

@@ -39,7 +39,7 @@ import numpy as np
 from irldrive import jaxcache
 from irldrive.cpu_threads import helpers_allowed, limit_xla_threads, spare_cores, xla_threads
 from irldrive.experiment import ExperimentConfig
-from irldrive.helper_process import spawn_context, start_ignoring_interrupts
+from irldrive.helper_process import spawn_context, start_helper
 from irldrive.rl.config import DQNConfig
 
 
@@ -57,12 +57,9 @@ def start_warm_up(config: ExperimentConfig) -> WarmUp | None:
     threads = xla_threads()
     if jaxcache.cache_dir() is None or not helpers_allowed() or not spare_cores(threads):
         return None
-    context = spawn_context()
-    enough = context.Event()
-    process = context.Process(
-        target=_warm_up, args=(config, threads, enough), name="irldrive-warm-up", daemon=True
-    )
-    start_ignoring_interrupts(process)  # a Ctrl-C reaches the run, which `stop`s this process
+    enough = spawn_context().Event()
+    # It never accepts interrupts: a Ctrl-C reaches the run, which `stop`s this process.
+    process = start_helper(_warm_up, (config, threads, enough), name="irldrive-warm-up")
     return WarmUp(process, enough)
 
 

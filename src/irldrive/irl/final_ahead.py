@@ -38,7 +38,7 @@ from pathlib import Path
 from irldrive import jaxcache
 from irldrive.cpu_threads import helpers_allowed, limit_xla_threads, spare_cores, xla_threads
 from irldrive.experiment import ExperimentConfig
-from irldrive.helper_process import accept_interrupts, spawn_context, start_ignoring_interrupts
+from irldrive.helper_process import accept_interrupts, spawn_context, start_helper
 from irldrive.irl.final_agent import final_rl_dir, train_final_agent, train_final_session
 from irldrive.irl.loop import IRLHistory
 from irldrive.rl.monitor import METRICS_FILE, read_metrics
@@ -87,15 +87,12 @@ class FinalAgentAhead:
         if (final_rl_dir(self.out) / Q_NETWORK_FILE).exists():
             return  # trained already (a resumed run)
         if self._process is None:
-            context = spawn_context()
-            self._go = context.Event()
-            self._process = context.Process(
-                target=_train_ahead,
-                args=(self.config, self.out, last, xla_threads(), self._go),
+            self._go = spawn_context().Event()
+            self._process = start_helper(
+                _train_ahead,
+                (self.config, self.out, last, xla_threads(), self._go),
                 name="irldrive-final-agent",
-                daemon=True,
             )
-            start_ignoring_interrupts(self._process)
         if i == last:
             assert self._go is not None
             self._go.set()
