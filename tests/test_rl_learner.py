@@ -6,6 +6,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from irldrive.errors import UserError
 from irldrive.rl.config import DQNConfig
@@ -176,6 +178,53 @@ def test_clipped_adam_is_optax_clip_by_global_norm_then_adam(max_grad_norm):
     assert int(state.steps) == 5
 
 
+def test_a_decaying_step_size_is_optax_adam_on_a_linear_schedule():
+    """The step size learning_rate_at gives each update is optax's linear schedule over the session,
+    applied as optax.adam applies a schedule (the update count k of a session of 4 vector steps)."""
+    from irldrive.rl.loop import learning_rate_at
+
+    cfg = DQNConfig(hidden=(8, 8), learning_rate=3e-3, learning_rate_end_fraction=0.25, adam_eps=1e-6)
+    budget = 4
+    schedule = optax.linear_schedule(3e-3, 3e-3 * 0.25, transition_steps=budget)
+    ours = theirs = _net(0)
+    opt = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(schedule, eps=1e-6))
+    state, opt_state = adam_init(ours), opt.init(theirs)
+    for i in range(budget):
+        grads = jax.tree.map(lambda x, i=i: jnp.cos(x * (i + 2)), ours)
+        lr = learning_rate_at(jnp.int32(i), jnp.int32(budget), cfg)
+        ours, state = clipped_adam_step(ours, grads, state, cfg, lr)
+        updates, opt_state = opt.update(grads, opt_state, theirs)
+        theirs = optax.apply_updates(theirs, updates)
+    for a, b in zip(jax.tree.leaves(ours), jax.tree.leaves(theirs), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    budget=st.integers(1, 10**6),
+    fraction=st.floats(0.0, 0.999),
+    steps=st.lists(st.integers(0, 2 * 10**6), min_size=2, max_size=2),
+)
+def test_the_step_size_falls_linearly_from_learning_rate_to_its_end_fraction(budget, fraction, steps):
+    from irldrive.rl.loop import learning_rate_at
+
+    cfg = DQNConfig(learning_rate=1e-3, learning_rate_end_fraction=fraction)
+    at = lambda i: float(learning_rate_at(jnp.int32(i), jnp.int32(budget), cfg))  # noqa: E731
+    lo, hi = sorted(steps)
+    assert at(0) == pytest.approx(1e-3, rel=1e-6)
+    assert at(budget) == pytest.approx(1e-3 * fraction, rel=1e-5, abs=1e-12)
+    assert 1e-3 * fraction - 1e-9 <= at(hi) <= at(lo) <= 1e-3 + 1e-9  # never rises, stays in range
+    mid = budget // 2
+    expected = 1e-3 * (1 - (mid / budget) * (1 - fraction))
+    assert at(mid) == pytest.approx(expected, rel=1e-4, abs=1e-10)
+
+
+def test_a_constant_step_size_stays_the_configs_constant():
+    from irldrive.rl.loop import learning_rate_at
+
+    assert learning_rate_at(jnp.int32(3), jnp.int32(10), DQNConfig()) is None
+
+
 def test_loss_gradient_does_not_flow_into_the_target():
     cfg = DQNConfig(hidden=(8, 8))
     online = _net(0)
@@ -199,6 +248,8 @@ def test_loss_gradient_does_not_flow_into_the_target():
         ("n_step", 0),
         ("advantage_learning", 1.0),
         ("priority_beta_start", -0.1),
+        ("learning_rate_end_fraction", 1.5),
+        ("learning_rate_end_fraction", -0.1),
     ],
 )
 def test_config_rejects_bad_values(field, value):

@@ -20,13 +20,12 @@ from irldrive.config import to_dict
 from irldrive.data.trajectories import Trajectories
 from irldrive.eval.evaluate import evaluate_run, load_run
 from irldrive.eval.report import loop_figures, write_report
-from irldrive.experiment import IRL_DQN, ExperimentConfig
+from irldrive.experiment import FINAL_DQN, IRL_DQN, ExperimentConfig
 from irldrive.experts.generate import scripted_demonstrations
 from irldrive.irl.demos import expert_feature_expectations
 from irldrive.irl.final_agent import final_rl_dir, train_final_agent
 from irldrive.irl.final_ahead import FinalAgentAhead
 from irldrive.irl.loop import IRLHistory, run_irl
-from irldrive.rl.config import DQNConfig
 from irldrive.rl.monitor import METRICS_FILE, read_metrics
 from irldrive.warm_up import make_room, start_warm_up, stop
 
@@ -39,10 +38,10 @@ _QUICK_DQN = {
     "batch_size": 32,
     "chunk_steps": 800,
 }
-# The final agent's quick DQN is the IRL step's (its pins over DQNConfig's defaults and the sizes
-# above), so that both share one compiled training chunk; its budget is two RL steps'.
+# The final agent's quick DQN is the IRL step's (every field where it differs from the final agent's
+# DQN, and the sizes above), so that both share one compiled training chunk; its budget is two RL steps'.
 _QUICK_FINAL_DQN = {
-    **{k: v for k, v in to_dict(IRL_DQN).items() if to_dict(DQNConfig())[k] != v},
+    **{k: v for k, v in to_dict(IRL_DQN).items() if to_dict(FINAL_DQN)[k] != v},
     **_QUICK_DQN,
     "total_steps": 1600,
 }

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,7 @@ from irldrive.io import atomic_write_text
 from irldrive.irl.final_agent import final_rl_dir
 from irldrive.irl.loop import final_choice, iteration_dir, load_iteration_network
 from irldrive.render.drawing import new_figure, save_figure
+from irldrive.rl.config import DQNConfig
 from irldrive.rl.monitor import METRICS_FILE, plot_learning_curve, read_metrics
 from irldrive.rl.policy import rollout_greedy
 from irldrive.sim.collision_sight import LOST_SECONDS
@@ -132,6 +134,10 @@ def _fmt(v: Any, pct: bool = False) -> str:
     return f"{100 * v:.1f}%" if pct else f"{v:.3f}"
 
 
+TRAIN_DEFAULTS = DQNConfig()
+"""`irldrive train`'s DQN, against which the report names the final agent's settings."""
+
+
 def _final_agent_text(run: RunData, best: int, rel: dict[str, str]) -> tuple[str, str]:
     """The report's sentence on what the evaluated agent is, and its learning curve's image line."""
     if not run.config.final.retrain:
@@ -139,9 +145,16 @@ def _final_agent_text(run: RunData, best: int, rel: dict[str, str]) -> tuple[str
     log = final_rl_dir(run.out) / METRICS_FILE
     records = read_metrics(log) if log.exists() else []
     trained_in = f" (trained in {records[-1]['wall_seconds']:.0f} s)" if records else ""
+    dqn = run.config.final.dqn
+    changed = [
+        f"{f.name} = {getattr(dqn, f.name)}"
+        for f in dataclasses.fields(DQNConfig)
+        if f.name != "total_steps" and getattr(dqn, f.name) != getattr(TRAIN_DEFAULTS, f.name)
+    ]
+    how = f"`irldrive train`'s DQN with {', '.join(changed)}" if changed else "`irldrive train`'s defaults"
     line = (
         f"The agent evaluated below: a fresh DQN trained on r = w({best})·phi for "
-        f"{run.config.final.dqn.total_steps:,} env steps with `irldrive train`'s defaults{trained_in} "
+        f"{dqn.total_steps:,} env steps with {how}{trained_in} "
         '(`[final]`; the paper: "we trained the DQN using the rewards computed by the final weights"); '
         "the loop's own final policy is shown beside it.\n"
     )

@@ -50,6 +50,9 @@ class DQNConfig:
     """Discount factor per step."""
     learning_rate: float = 5e-4
     """Adam step size."""
+    learning_rate_end_fraction: float = 1.0
+    """The step size at the session's end as a fraction of `learning_rate`, reached linearly over the
+    session's vector steps (as epsilon decays, from each session's start; 1: constant)."""
     adam_eps: float = 1e-8
     """Adam epsilon."""
     max_grad_norm: float = 10.0
@@ -201,6 +204,10 @@ class DQNConfig:
             value = getattr(self, name)
             if not (_is_float(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
+        if not (_is_float(self.learning_rate_end_fraction) and 0.0 <= self.learning_rate_end_fraction <= 1.0):
+            raise ValueError(
+                f"learning_rate_end_fraction must lie in [0, 1], got {self.learning_rate_end_fraction!r}"
+            )
         if not (_is_float(self.tau) and 0.0 < self.tau <= 1.0):
             raise ValueError(f"tau must lie in (0, 1], got {self.tau!r}")
         for name in ("epsilon_start", "epsilon_end"):

@@ -169,7 +169,11 @@ def adam_init(params: QNetwork) -> AdamState:
 
 
 def clipped_adam_step(
-    params: QNetwork, grads: QNetwork, state: AdamState, config: DQNConfig
+    params: QNetwork,
+    grads: QNetwork,
+    state: AdamState,
+    config: DQNConfig,
+    learning_rate: jax.Array | None = None,
 ) -> tuple[QNetwork, AdamState]:
     """Clip the gradients to a global L2 norm of max_grad_norm, then one Adam step.
 
@@ -187,7 +191,8 @@ def clipped_adam_step(
     count = state.steps + 1
     c1 = 1.0 - b1 ** count.astype(jnp.float32)
     root_c2 = jnp.sqrt(1.0 - b2 ** count.astype(jnp.float32))
-    step_size = config.learning_rate * root_c2 / c1
+    lr = config.learning_rate if learning_rate is None else learning_rate  # a constant unless it decays
+    step_size = lr * root_c2 / c1
     eps = config.adam_eps * root_c2
 
     def one(p: jax.Array, g: jax.Array, m: jax.Array, v: jax.Array) -> tuple[jax.Array, ...]:
@@ -212,11 +217,13 @@ def update_step(
     weights: jax.Array,
     config: DQNConfig,
     importance: jax.Array | None = None,
+    learning_rate: jax.Array | None = None,
 ) -> tuple[QNetwork, AdamState, LossInfo]:
-    """One gradient step on one minibatch (each row's loss weighed by `importance` (B,) if given);
-    returns the new online network and optimizer state."""
+    """One gradient step on one minibatch (each row's loss weighed by `importance` (B,) if given; at
+    the step size `learning_rate` () if given, else config.learning_rate); returns the new online
+    network and optimizer state."""
     grads, info = jax.grad(dqn_loss, has_aux=True)(online, target, batch, weights, config, importance)
-    online, opt_state = clipped_adam_step(online, grads, opt_state, config)
+    online, opt_state = clipped_adam_step(online, grads, opt_state, config, learning_rate)
     return online, opt_state, info
 
 

@@ -7,7 +7,7 @@ One *vector step* i of a session, all inside the compiled chunk:
    (with `prioritized_replay`, the rows whose n-step successors are now stored become drawable);
 3. every `train_frequency` vector steps, once the replay holds `learning_starts` transitions, make
    `gradient_steps` updates on minibatches with r = w·phi(s') (n-step targets with `n_step` > 1;
-   see `learner`), drawn by priority with importance weights (`irldrive.rl.priority`) or uniformly,
+   see `learner`; at a step size that decays with `learning_rate_end_fraction` < 1), drawn by priority with importance weights (`irldrive.rl.priority`) or uniformly,
    give the drawn rows their new priorities, and update the target network every
    `target_update_interval` updates.
 
@@ -74,6 +74,16 @@ def epsilon_at(step: jax.Array, budget: jax.Array, config: DQNConfig) -> jax.Arr
     return config.epsilon_start + frac * (config.epsilon_end - config.epsilon_start)
 
 
+def learning_rate_at(step: jax.Array, budget: jax.Array, config: DQNConfig) -> jax.Array | None:
+    """Adam's step size at vector step `step` of a `budget`-step session: linear from learning_rate
+    to learning_rate * learning_rate_end_fraction over the session; None when it is constant (the
+    update then bakes config.learning_rate into the program, as before the decay existed)."""
+    if config.learning_rate_end_fraction == 1.0:
+        return None
+    frac = jnp.clip(step.astype(jnp.float32) / jnp.maximum(budget.astype(jnp.float32), 1.0), 0.0, 1.0)
+    return jnp.float32(config.learning_rate) * (1.0 - frac * (1.0 - config.learning_rate_end_fraction))
+
+
 def vector_step(
     state: TrainState, weights: jax.Array, budget: jax.Array, config: DQNConfig, params: SimParams
 ) -> tuple[TrainState, ChunkMetrics]:
@@ -113,6 +123,8 @@ def vector_step(
             state.step.astype(jnp.float32) / jnp.maximum(budget.astype(jnp.float32), 1.0), 0.0, 1.0
         )
 
+    learning_rate = learning_rate_at(state.step, budget, config)
+
     ret = state.episode_return + linear_reward(weights, out.bins, params.n_bins)
     length = state.episode_length + 1
     done = out.terminated | out.truncated
@@ -127,7 +139,9 @@ def vector_step(
         else:
             batch = replay_sample(replay, key, config.batch_size, n_step=config.n_step, stride=n)
             importance = None
-        online, opt_state, info = update_step(online, target, opt_state, batch, weights, config, importance)
+        online, opt_state, info = update_step(
+            online, target, opt_state, batch, weights, config, importance, learning_rate
+        )
         if config.prioritized_replay:
             priorities = priorities_after_update(
                 priorities, rows, info.td_error, alpha=config.priority_alpha, eps=config.priority_eps
