@@ -70,6 +70,8 @@ def test_reproduce_quick_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert np.asarray(ev["table1_gaps"]).shape == (8, 7)
     report = (out / "report.md").read_text()
     assert "Table 1" in report and "figures/scenarios.png" in report
+    # it names the final agent's settings where they differ from irldrive train's (--quick: the IRL step's)
+    assert "`irldrive train`'s DQN with " in report and "gradient_steps = 4" in report
     # The final agent: a DQN trained on the final weights, evaluated with the loop's policy beside it.
     final = out / "final"
     np.testing.assert_array_equal(

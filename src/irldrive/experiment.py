@@ -59,19 +59,24 @@ the validation-best chunk network (by return) as each iteration's policy. On the
 last network."""
 
 FINAL_DQN = DQNConfig(learning_rate=1e-3)
-"""The final agent's DQN: `irldrive train`'s defaults with twice the Adam step size. The learned
+"""The final agent's DQN: `irldrive train`'s defaults at twice its Adam step size. The learned
 rewards need it and the hand-made one does not. On the five seeds' w(6) of the paper run (`irldrive
 train --weights .../iterations/06/weights.npy --set dqn.seed=S --eval-episodes 1000`, S = 0..4,
-2026-12-18, a 2-core AMD EPYC) the share of 1,000 test roads with a collision fell steadily with
-the step size: a mean of 4.8% at 2.5e-4, 3.6% at the default 5e-4 (3.3/2.6/3.3/4.0/5.0%), 2.5% at
-7e-4, 2.1% at 1e-3 (3.6/1.0/1.5/1.8/2.4%), 2.0% at 1.5e-3 and 1.7% at 2e-3; twice the budget at
-5e-4 gave 1.2% for twice the time, two updates per vector step 2.3% for 1.6 times the time, a
-longer exploration (`exploration_fraction=0.6`) 4.2%. On the hand-made reward 1e-3 gains nothing
-(seeds 0-9, 1,000 test roads each: a mean of 98.9% collision-free against 99.1% at 5e-4), so
-`irldrive train` keeps 5e-4. A reading of why (not measured further): the DQN must climb to the
-learned rewards' Q-values (returns of ~450 per 300-step validation episode, about 1.5 a step, Q
-near 150) from near 0, about twice the hand-made reward's, and Adam's steps are of a size set by the
-step size, not by the gradient's scale."""
+1,000 test roads each, 2026-12-18, a 2-core AMD EPYC) the mean share of roads with a collision fell
+with the step size: 4.8% at 2.5e-4, 3.6% at 5e-4 (3.3/2.6/3.3/4.0/5.0%), 2.5% at 7e-4, 2.1% at 1e-3
+(3.6/1.0/1.5/1.8/2.4%), 2.0% at 1.5e-3, 1.7% at 2e-3; on five seeds chosen after (S = 5..9) 3.3% at
+5e-4 against 1.4% at 1e-3, fewer on every seed. A step size falling linearly over the session
+(`learning_rate_end_fraction`) gave 1.2% from 2e-3 to 5e-4 on S = 0..4 (1.2% to 2.5e-4, 1.5% from
+3e-3 to 2.5e-4, 1.7% from 1e-3 to 2.5e-4, 2.5% from 1e-3 to 0) but 1.6% on S = 5..9, where 1e-3
+gave 1.4%: over the ten seeds 1.4% against 1.7%, within their spread, so the constant step stays.
+Twice the budget at 5e-4 gave 1.2% on S = 0..4 for twice the time (at 1e-3 1.6%), two updates per
+vector step 2.3% (1.6 times the time), a longer exploration (`exploration_fraction=0.6`) 4.2%. On the
+hand-made reward 1e-3 gains nothing (seeds 0-9: a mean of 98.9% collision-free against 99.1% at
+5e-4), so `irldrive train` keeps 5e-4; nor does the loop's RL step gain from 1e-3 (the README's
+five-seed table). A reading of why (not measured further): the DQN must climb to the learned
+rewards' Q-values (returns of ~450 per 300-step validation episode, about 1.5 a step, Q near 150)
+from near 0, about twice the hand-made reward's, and Adam's steps are of a size set by the step
+size, not by the gradient's scale."""
 
 
 def _positive_int(value: object) -> bool:

@@ -2,23 +2,25 @@
 
 The paper evaluates "the DQN [trained] using the rewards computed by the final weights" (section 3b),
 so the experiment trains one more DQN, fresh and with `irldrive train`'s full budget and defaults
-but twice its step size (`final.dqn`, `irldrive.experiment.FINAL_DQN`), on the reward of the loop's
-final policy: w(N) of the last RL step for `irl.final_policy = "last"` (of the chosen one for
-`"closest"`), scaled to unit norm and shifted as the loop's RL steps were (`irl.reward_shift`). The weights figure, the loop's final policy and this
-agent thus share one reward; the loop's policy is evaluated beside it (`loop_agent`).
+but twice its step size (`final.dqn`, `irldrive.experiment.FINAL_DQN`), on the reward of
+the loop's final policy: w(N) of the last RL step for `irl.final_policy = "last"` (of the chosen one
+for `"closest"`), scaled to unit norm and shifted as the loop's RL steps were (`irl.reward_shift`).
+The weights figure, the loop's final policy and this agent thus share one reward; the loop's policy
+is evaluated beside it (`loop_agent`).
 
 Measured on the paper run (`python benchmarks/paper_seeds.py --seeds 0-4`, seeds S = 0..4 of
-`dqn.seed`, `irl.seed` and `final.dqn.seed`, 200 held-out scenarios, a 2-core AMD EPYC, 2026-12-17):
-the retrained agent collided in 4.5/2.0/3.0/4.0/5.5% of the scenarios (mean 3.8%) where the loop's
-own pi(6) collided in 7.0/13.5/12.0/10.0/4.5% (mean 9.4%), with largest Table 1 gaps 0.594/0.448/
-0.183/0.203/0.229 against 0.584/0.235/0.174/0.144/0.153: fewer collisions on four seeds of five, at
-feature expectations as close or a little further (w(6) is the projection's correction of the
-mixture, and a DQN that optimises it fully can leave the expert's lane: seed 1's drove the left lane
-63% of its time). At `irldrive train`'s own step size (5e-4); the default 1e-3 (2026-12-18, the
-same loops) took the retrained agent's collisions to 3.0/1.0/2.5/1.5/2.0% (mean 2.0%, fewer on every
-seed) with largest gaps 0.586/0.485/0.168/0.240/0.168. Training on w(7) = mu_E - mu_bar(6) instead, the loop's last computed weights, gave
-2.5/5.5/1.0/1.0/3.0% but gaps 0.167/0.213/0.580/0.540/0.588 (three of five in the middle lane), so
-w(6), the reward the figures and pi(6) share, stays.
+`dqn.seed`, `irl.seed` and `final.dqn.seed`, 200 held-out scenarios, a 2-core AMD EPYC), at
+`irldrive train`'s own constant step size 5e-4 (2026-12-17): the retrained agent collided in
+4.5/2.0/3.0/4.0/5.5% of the scenarios (mean 3.8%) where the loop's own pi(6) collided in
+7.0/13.5/12.0/10.0/4.5% (mean 9.4%), with largest Table 1 gaps 0.594/0.448/0.183/0.203/0.229
+against 0.584/0.235/0.174/0.144/0.153: fewer collisions on four seeds of five, at feature
+expectations as close or a little further (w(6) is the projection's correction of the mixture, and
+a DQN that optimises it fully can leave the expert's lane: seed 1's drove the left lane 63% of its
+time). At the default 1e-3 (`FINAL_DQN`; 2026-12-18, the same loops) 3.0/1.0/2.5/1.5/2.0% (mean
+2.0%, fewer on every seed) with gaps 0.586/0.485/0.168/0.240/0.168. Training on w(7) = mu_E -
+mu_bar(6) instead, the loop's last computed weights, gave (at 5e-4) 2.5/5.5/1.0/1.0/3.0% but gaps
+0.167/0.213/0.580/0.540/0.588 (three of five in the middle lane), so w(6), the reward the figures
+and pi(6) share, stays.
 
 Files (under the run directory): final/weights.npy (the unit w, unshifted, as iterations/NN/), final/rl/
 (the DQN session: metrics.jsonl, checkpoints/, q_network.npz; a killed session continues where its

@@ -52,7 +52,8 @@ class DQNConfig:
     """Adam step size."""
     learning_rate_end_fraction: float = 1.0
     """The step size at the session's end as a fraction of `learning_rate`, reached linearly over the
-    session's vector steps (as epsilon decays, from each session's start; 1: constant)."""
+    session's vector steps (as epsilon decays, from each session's start; 1: constant). Measured for
+    the paper run's final agent, not a default there (`irldrive.experiment.FINAL_DQN`)."""
     adam_eps: float = 1e-8
     """Adam epsilon."""
     max_grad_norm: float = 10.0
