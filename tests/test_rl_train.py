@@ -51,6 +51,17 @@ def test_same_seed_same_result_and_another_seed_differs():
     )
 
 
+def test_a_falling_step_size_reaches_the_updates():
+    """learning_rate_end_fraction changes what the session learns (the schedule itself is checked
+    against optax in test_rl_learner); one extra compilation, of the tiny chunk."""
+    constant = train(SMALL, W, PARAMS)
+    falling = train(dataclasses.replace(SMALL, learning_rate_end_fraction=0.0), W, PARAMS)
+    assert int(falling.state.n_updates) == int(constant.state.n_updates) > 0
+    assert not np.array_equal(
+        np.asarray(falling.state.online.layers[0].weight), np.asarray(constant.state.online.layers[0].weight)
+    )
+
+
 def test_a_new_w_or_budget_reuses_the_compiled_chunk():
     train(SMALL, W, PARAMS)
     traces = loop.TRACE_COUNTS["chunk"]

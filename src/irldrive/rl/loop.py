@@ -7,9 +7,9 @@ One *vector step* i of a session, all inside the compiled chunk:
    (with `prioritized_replay`, the rows whose n-step successors are now stored become drawable);
 3. every `train_frequency` vector steps, once the replay holds `learning_starts` transitions, make
    `gradient_steps` updates on minibatches with r = w·phi(s') (n-step targets with `n_step` > 1;
-   see `learner`; at a step size that decays with `learning_rate_end_fraction` < 1), drawn by priority with importance weights (`irldrive.rl.priority`) or uniformly,
-   give the drawn rows their new priorities, and update the target network every
-   `target_update_interval` updates.
+   see `learner`; at a step size that falls over the session with `learning_rate_end_fraction` < 1),
+   drawn by priority with importance weights (`irldrive.rl.priority`) or uniformly, give the drawn
+   rows their new priorities, and update the target network every `target_update_interval` updates.
 
 The reward weights `w` and the session's budget are *array arguments* of the compiled chunk: one
 compilation serves every IRL iteration and every budget (`TRACE_COUNTS` counts the traces, for tests).
