@@ -117,6 +117,11 @@ def merge_tables(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]
     return out
 
 
+def differing_fields(a: Any, b: Any) -> list[str]:
+    """The names of the fields where two configs of one dataclass differ, in declaration order."""
+    return [f.name for f in dataclasses.fields(a) if getattr(a, f.name) != getattr(b, f.name)]
+
+
 def to_dict(obj: Any) -> dict[str, Any]:
     """A config as a TOML-ready dict (tuples as lists, None fields left out)."""
     out: dict[str, Any] = {}

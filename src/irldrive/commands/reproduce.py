@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from irldrive.commands.common import add_config_arguments, prepare_run_dir
-from irldrive.config import to_dict
+from irldrive.config import differing_fields, to_dict
 from irldrive.data.trajectories import Trajectories
 from irldrive.eval.evaluate import evaluate_run, load_run
 from irldrive.eval.report import loop_figures, write_report
@@ -41,7 +41,7 @@ _QUICK_DQN = {
 # The final agent's quick DQN is the IRL step's (every field where it differs from the final agent's
 # DQN, and the sizes above), so that both share one compiled training chunk; its budget is two RL steps'.
 _QUICK_FINAL_DQN = {
-    **{k: v for k, v in to_dict(IRL_DQN).items() if to_dict(FINAL_DQN)[k] != v},
+    **{k: to_dict(IRL_DQN)[k] for k in differing_fields(FINAL_DQN, IRL_DQN)},
     **_QUICK_DQN,
     "total_steps": 1600,
 }

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -11,6 +10,7 @@ import jax
 import numpy as np
 import tomli_w
 
+from irldrive.config import differing_fields
 from irldrive.errors import UserError
 from irldrive.eval.evaluate import EVALUATION_FILE, RunData, figure_scenarios, load_run
 from irldrive.eval.figures import COLLISIONS_FIGURE, margin_figure, scenario_paths_figure, weights_figure
@@ -147,9 +147,9 @@ def _final_agent_text(run: RunData, best: int, rel: dict[str, str]) -> tuple[str
     trained_in = f" (trained in {records[-1]['wall_seconds']:.0f} s)" if records else ""
     dqn = run.config.final.dqn
     changed = [
-        f"{f.name} = {getattr(dqn, f.name)}"
-        for f in dataclasses.fields(DQNConfig)
-        if f.name != "total_steps" and getattr(dqn, f.name) != getattr(TRAIN_DEFAULTS, f.name)
+        f"{name} = {getattr(dqn, name)}"
+        for name in differing_fields(TRAIN_DEFAULTS, dqn)
+        if name != "total_steps"
     ]
     how = f"`irldrive train`'s DQN with {', '.join(changed)}" if changed else "`irldrive train`'s defaults"
     line = (

@@ -74,14 +74,20 @@ def epsilon_at(step: jax.Array, budget: jax.Array, config: DQNConfig) -> jax.Arr
     return config.epsilon_start + frac * (config.epsilon_end - config.epsilon_start)
 
 
+def session_fraction(step: jax.Array, budget: jax.Array) -> jax.Array:
+    """How far vector step `step` is into a `budget`-step session, in [0, 1] (the ramps of the
+    importance exponent and the step size)."""
+    return jnp.clip(step.astype(jnp.float32) / jnp.maximum(budget.astype(jnp.float32), 1.0), 0.0, 1.0)
+
+
 def learning_rate_at(step: jax.Array, budget: jax.Array, config: DQNConfig) -> jax.Array | None:
     """Adam's step size at vector step `step` of a `budget`-step session: linear from learning_rate
     to learning_rate * learning_rate_end_fraction over the session; None when it is constant (the
     update then bakes config.learning_rate into the program, as before the decay existed)."""
     if config.learning_rate_end_fraction == 1.0:
         return None
-    frac = jnp.clip(step.astype(jnp.float32) / jnp.maximum(budget.astype(jnp.float32), 1.0), 0.0, 1.0)
-    return jnp.float32(config.learning_rate) * (1.0 - frac * (1.0 - config.learning_rate_end_fraction))
+    fall = session_fraction(step, budget) * (1.0 - config.learning_rate_end_fraction)
+    return jnp.float32(config.learning_rate) * (1.0 - fall)
 
 
 def vector_step(
@@ -119,8 +125,8 @@ def vector_step(
             capacity=config.buffer_size,
         )
         # importance exponent: beta_start at the session's start, 1 at its end
-        beta = config.priority_beta_start + (1.0 - config.priority_beta_start) * jnp.clip(
-            state.step.astype(jnp.float32) / jnp.maximum(budget.astype(jnp.float32), 1.0), 0.0, 1.0
+        beta = config.priority_beta_start + (1.0 - config.priority_beta_start) * session_fraction(
+            state.step, budget
         )
 
     learning_rate = learning_rate_at(state.step, budget, config)

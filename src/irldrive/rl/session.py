@@ -37,6 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from irldrive.config import differing_fields
 from irldrive.errors import UserError
 from irldrive.rewards import check_weights
 from irldrive.rl.checkpoint import checkpoint_configs, load_checkpoint, save_checkpoint, save_q_network
@@ -101,9 +102,9 @@ def _start_state(config: DQNConfig, params: SimParams, init: TrainState | QNetwo
 
 def _config_differences(a: DQNConfig, b: DQNConfig) -> list[str]:
     return [
-        f"{f.name}: {getattr(a, f.name)!r} -> {getattr(b, f.name)!r}"
-        for f in dataclasses.fields(a)
-        if f.name != "checkpoint_every" and getattr(a, f.name) != getattr(b, f.name)
+        f"{name}: {getattr(a, name)!r} -> {getattr(b, name)!r}"
+        for name in differing_fields(a, b)
+        if name != "checkpoint_every"
     ]
 
 
