@@ -80,6 +80,14 @@ def test_reproduce_quick_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert (out / "q_network.npz").read_bytes() == (final / "rl" / "q_network.npz").read_bytes()
     assert ev["final_policy"]["retrained"] and ev["final_policy"]["retrain_env_steps"] == 1600
     assert set(ev["loop_agent"]) >= {"collision_rate", "max_table1_gap", "lane_keeping"}
+    # Each policy's value by the agent's own reward w(2), from the same mu as the gaps.
+    w2 = np.load(out / "iterations" / "02" / "weights.npy").astype(np.float64)
+    assert ev["own_reward_iteration"] == 2
+    assert ev["agent"]["value_under_own_reward"] == pytest.approx(w2 @ np.asarray(ev["mu_agent"]))
+    assert ev["expert"]["value_under_own_reward"] == pytest.approx(w2 @ np.asarray(ev["mu_expert"]))
+    assert set(ev["value_under_own_reward"]) == {"agent", "expert"}
+    assert "value_under_own_reward" in ev["loop_agent"] and "value by the agent's own reward" in report
+    assert ev["agent"]["value_gap_to_expert_stderr"] > 0 and "value_gap_to_expert_stderr" not in ev["expert"]
     assert "the loop's policy" in report and "figures/final_learning_curve.png" in report
     assert (out / "figures" / "final_learning_curve.png").stat().st_size > 10_000
     # The wall time, per stage, ends the output (the final agent after the loop, or beside it in a

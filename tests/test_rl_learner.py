@@ -212,7 +212,8 @@ def test_the_step_size_falls_linearly_from_learning_rate_to_its_end_fraction(bud
     at = lambda i: float(learning_rate_at(jnp.int32(i), jnp.int32(budget), cfg))  # noqa: E731
     lo, hi = sorted(steps)
     assert at(0) == pytest.approx(1e-3, rel=1e-6)
-    assert at(budget) == pytest.approx(1e-3 * fraction, rel=1e-5, abs=1e-12)
+    # float32: 1 - (1 - fraction) rounds to within an epsilon (1.2e-7) of 1, times the step size
+    assert at(budget) == pytest.approx(1e-3 * fraction, rel=1e-5, abs=1e-3 * 2.4e-7)
     assert 1e-3 * fraction - 1e-9 <= at(hi) <= at(lo) <= 1e-3 + 1e-9  # never rises, stays in range
     mid = budget // 2
     expected = 1e-3 * (1 - (mid / budget) * (1 - fraction))

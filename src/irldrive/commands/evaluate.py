@@ -55,6 +55,11 @@ def run(args: argparse.Namespace) -> int:
         f"max Table 1 gap (paper {ev['paper_max_table1_gap']:.3f})",
         lambda r: "-" if r is ev["expert"] else _f(r["max_table1_gap"]),
     )
+    if ev["own_reward_iteration"] is not None:  # a single policy: the reward it was trained on
+        row(
+            f"value by the agent's reward, w({ev['own_reward_iteration']})·mu",
+            lambda r: _f(r["value_under_own_reward"]),
+        )
     Console().print(table)
     print(f"wrote {Path(args.run_dir) / EVALUATION_FILE}, table1.md, table1.csv")
     return 0

@@ -6,6 +6,14 @@ evaluated exactly by linearity: every component drives all scenarios and each fi
 lambda-weighted mean of the components' figures. With `final.retrain` the agent is the DQN trained on
 the final weights (`irldrive.irl.final_agent`) and the loop's own final policy is evaluated beside it
 (`loop_agent`).
+
+`value_under_own_reward` asks who drives better by the agent's own objective: w(i)·mu on these
+scenarios for agent, loop policy and expert, where w(i) (unit norm, unshifted) is the reward the agent
+and the loop's final policy were trained on and mu is (1 - gamma)-normalised, so a difference of
+values is (1 - gamma) times the difference of their discounted returns under that reward
+(`irldrive.data.feature_expectations`). The expert never crashes; an expert ahead by the agent's own
+reward says the RL step did not find that reward's best policy, an agent ahead says the reward pays for
+the agent's way of driving, crashes and all. Absent for a mixture (its components had different rewards).
 """
 
 from __future__ import annotations
@@ -19,14 +27,14 @@ from typing import Any
 import jax
 import numpy as np
 
-from irldrive.data.feature_expectations import feature_expectations_from_batch
+from irldrive.data.feature_expectations import batch_episode_feature_sums, feature_expectations_from_batch
 from irldrive.eval.figures import COLLISIONS_FIGURE, write_collisions_figure
 from irldrive.eval.metrics import collision_rate, lane_keeping, lateral_jerk
 from irldrive.eval.table1 import gap_table, paper_table1, table1_cells, table1_csv, table1_markdown
 from irldrive.experiment import ExperimentConfig, load_experiment
 from irldrive.experts.scripted import scripted_policy
 from irldrive.io import atomic_write_text
-from irldrive.irl.final_agent import Agent, final_agent, loop_agent
+from irldrive.irl.final_agent import Agent, final_agent, loop_agent, own_reward
 from irldrive.irl.loop import STATE_FILE, IRLHistory, final_choice
 from irldrive.rl.policy import rollout_greedy
 from irldrive.sim.collision_kinds import batch_collision_kinds
@@ -145,10 +153,20 @@ def evaluate_run(out: Path, *, before_agent: Callable[[], None] | None = None) -
         expert_batch, gamma=gamma, n_bins=config.sim.n_bins, absorbing=absorbing
     )
     expert = driving_metrics(expert_batch, config)
+    reward = own_reward(config, history, run.out)
 
-    def drive(agent: Agent, figure: Path | None) -> tuple[dict[str, Any], np.ndarray]:
-        """The metrics and mu of a policy (one network, or a mixture by linearity), on these roads."""
+    def episode_values(batch: EpisodeBatch) -> np.ndarray | None:
+        """(E,) float64: each episode's (1 - gamma) discounted return by the agent's own reward."""
+        if reward is None:
+            return None
+        sums = batch_episode_feature_sums(batch, gamma, n_bins=config.sim.n_bins, absorbing=absorbing)
+        return np.asarray(sums, np.float64) @ np.asarray(reward[1], np.float64)
+
+    def drive(agent: Agent, figure: Path | None) -> tuple[dict[str, Any], np.ndarray, np.ndarray | None]:
+        """The metrics, mu and episode values of a policy (one network, or a mixture by linearity, which
+        has no values: see the module docstring), on these roads."""
         records, mus = [], []
+        values = None
         main_component = max(range(len(agent)), key=lambda c: agent[c][1])
         for c, (network, _) in enumerate(agent):
             batch = rollout_greedy(network, key, initial, config.sim)
@@ -160,19 +178,34 @@ def evaluate_run(out: Path, *, before_agent: Callable[[], None] | None = None) -
                 batch, gamma=gamma, n_bins=config.sim.n_bins, absorbing=absorbing
             )
             mus.append(np.asarray(mu, np.float64))
+            values = episode_values(batch)
         lam = [p for _, p in agent]
-        return _mix(records, lam), np.tensordot(np.asarray(lam), np.stack(mus), axes=1)
+        return _mix(records, lam), np.tensordot(np.asarray(lam), np.stack(mus), axes=1), values
 
     mu_e = np.asarray(mu_e_jax, np.float64)
+    expert_values = episode_values(expert_batch)
     loop: dict[str, Any] | None = None
+    driven: list[tuple[dict[str, Any], np.ndarray | None]] = []  # the others, with their episode values
     if config.final.retrain:  # the loop's own final policy, beside the retrained agent
-        loop, mu_loop = drive(loop_agent(config, history, run.out), None)
+        loop, mu_loop, loop_values = drive(loop_agent(config, history, run.out), None)
+        driven.append((loop, loop_values))
         loop_gaps = gap_table(mu_e, mu_loop, n_bins=config.sim.n_bins)
         loop["max_table1_gap"] = float(table1_cells(loop_gaps).max())
         loop["max_feature_gap"] = float(loop_gaps.max())
     if before_agent is not None:
         before_agent()
-    agent, mu_a = drive(final_agent(config, history, run.out), run.out / COLLISIONS_FIGURE)
+    agent, mu_a, agent_values = drive(final_agent(config, history, run.out), run.out / COLLISIONS_FIGURE)
+    driven.append((agent, agent_values))
+
+    if expert_values is not None:  # who drives better by the agent's own objective
+        expert["value_under_own_reward"] = float(expert_values.mean())
+        for record, values in driven:
+            assert values is not None  # a single policy's reward: every policy has values
+            gap = values - expert_values  # paired: the same roads and traffic
+            record["value_under_own_reward"] = float(values.mean())
+            record["value_gap_to_expert_stderr"] = (
+                float(gap.std(ddof=1) / np.sqrt(len(gap))) if len(gap) > 1 else None
+            )
 
     gaps = gap_table(mu_e, mu_a, n_bins=config.sim.n_bins)
     cells = table1_cells(gaps)
@@ -203,8 +236,11 @@ def evaluate_run(out: Path, *, before_agent: Callable[[], None] | None = None) -
                 "rms_lateral_jerk",
                 "max_lateral_jerk",
                 "max_table1_gap",
+                "value_under_own_reward",
             )
+            if k in agent
         },
+        "own_reward_iteration": None if reward is None else reward[0],
         "loop_agent": loop,
         "max_feature_gap": float(gaps.max()),
         "max_feature_gap_at": [int(v) for v in np.unravel_index(int(np.argmax(gaps)), gaps.shape)],

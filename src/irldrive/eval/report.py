@@ -162,6 +162,25 @@ def _final_agent_text(run: RunData, best: int, rel: dict[str, str]) -> tuple[str
     return line, (f"\n![the final agent's learning curve]({curve})\n" if curve else "")
 
 
+def _value_verdict(gap: float, stderr: float | None) -> str:
+    """What the agent's value minus the expert's, by the agent's own reward, says (two standard errors
+    apart, or not)."""
+    if stderr is not None and abs(gap) <= 2 * stderr:
+        return (
+            "within two standard errors of each other, so these scenarios do not tell whether the DQN "
+            "fell short of its reward's best policy or the reward pays for the agent's way of driving."
+        )
+    if gap < 0:
+        return (
+            "the expert drives better by the agent's own objective, so the DQN did not find that "
+            "reward's best policy (the RL step falls short, not only the reward)."
+        )
+    return (
+        "the learned reward pays the agent's way of driving, crashes and all, more than the expert's "
+        "(the reward falls short, not only the RL step)."
+    )
+
+
 def driving_table(
     agent: dict[str, Any], loop: dict[str, Any] | None, expert: dict[str, Any], *, lane_tolerance: float
 ) -> str:
@@ -211,6 +230,23 @@ def driving_table(
                 f"{paper_table1().max():.3f}",
             ),
         ]
+        + (
+            [
+                row(
+                    "value by the agent's own reward, w·mu (the difference from the expert's: its standard error)",
+                    lambda r: (
+                        _fmt(r["value_under_own_reward"])
+                        + (
+                            f" ({_fmt(r['value_gap_to_expert_stderr'])})"
+                            if r.get("value_gap_to_expert_stderr") is not None
+                            else ""
+                        )
+                    ),
+                )
+            ]
+            if "value_under_own_reward" in agent
+            else []
+        )
     )
 
 
@@ -235,6 +271,17 @@ def write_report(out: Path, *, drawn: dict[str, Path] | None = None) -> Path:
     if a["collision_rate"] > PAPER_COLLISION_RATE:
         differ.append(
             f"The agent collided in {_fmt(a['collision_rate'], True)} of the held-out scenarios; the paper reports 0%."
+        )
+    if a["collision_rate"] > PAPER_COLLISION_RATE and "value_under_own_reward" in a:
+        va, ve = a["value_under_own_reward"], e["value_under_own_reward"]
+        se = a.get("value_gap_to_expert_stderr")
+        i = ev["own_reward_iteration"]
+        differ.append(
+            f"By its own reward w({i})·phi the agent's value w·mu on these scenarios is {va:.3f} against the "
+            f"collision-free expert's {ve:.3f}"
+            + (f" (the difference's standard error {se:.3f}, episode by episode)" if se is not None else "")
+            + ": "
+            + _value_verdict(va - ve, se)
         )
     kinds = a.get("collisions_by_kind", {})
     n_crash = sum(kinds.values())

@@ -110,6 +110,17 @@ def train_final_session(
     return result.q_network
 
 
+def own_reward(config: ExperimentConfig, history: IRLHistory, out: Path) -> tuple[int, np.ndarray] | None:
+    """(i, w(i)): the reward weights the evaluated agent and the loop's final policy were trained on
+    (unit norm, unshifted), when that policy is a single iteration's; None for a mixture, whose
+    components each had their own."""
+    choice = final_choice(config, history)
+    if len(choice) != 1:
+        return None
+    i = next(iter(choice))
+    return i, np.load(iteration_dir(out, i) / "weights.npy")
+
+
 def loop_agent(config: ExperimentConfig, history: IRLHistory, out: Path) -> Agent:
     """The loop's own final policy (`irl.final_policy`) as its networks and probabilities."""
     return [(load_iteration_network(out, i), p) for i, p in final_choice(config, history).items()]
