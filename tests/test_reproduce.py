@@ -107,6 +107,12 @@ def test_reproduce_quick_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     # A different configuration is refused rather than mixed into the run.
     assert main(["reproduce", "--quick", "--out", str(out), "--set", "irl.iterations=3"]) == 2
     assert "differs" in capsys.readouterr().err
+    # More held-out scenarios on request (the first 16 are the same roads), and a bad count is one line.
+    assert main(["evaluate", str(out), "--episodes", "40"]) == 0
+    assert json.loads((out / "evaluation.json").read_text())["episodes"] == 40
+    assert main(["evaluate", str(out), "--episodes", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--episodes" in err
 
 
 @pytest.mark.parametrize("setting", ["irl.final_policy=mixture", "irl.method=mwal"])

@@ -22,6 +22,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         description="Writes evaluation.json, table1.md and table1.csv into the run directory.",
     )
     p.add_argument("run_dir", type=Path, help="an IRL run directory, e.g. runs/paper")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="held-out scenarios to drive (default: the run's eval.episodes, 200 for the paper's "
+        "config); more narrow the collision rate's interval",
+    )
     p.set_defaults(func=run)
 
 
@@ -30,7 +37,7 @@ def _f(v: float, pct: bool = False) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    ev = evaluate_run(args.run_dir)
+    ev = evaluate_run(args.run_dir, episodes=args.episodes)
     columns = {"agent": ev["agent"]}
     if ev["loop_agent"] is not None:  # final.retrain: the loop's own final policy beside the agent
         columns["the loop's policy"] = ev["loop_agent"]

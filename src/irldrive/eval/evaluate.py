@@ -134,14 +134,23 @@ def _mix(records: list[dict[str, Any]], weights: list[float]) -> dict[str, Any]:
     return out
 
 
-def evaluate_run(out: Path, *, before_agent: Callable[[], None] | None = None) -> dict[str, Any]:
+def evaluate_run(
+    out: Path, *, before_agent: Callable[[], None] | None = None, episodes: int | None = None
+) -> dict[str, Any]:
     """Evaluate a finished run; writes evaluation.json, table1.md and table1.csv into it.
 
     The expert and the loop's own policy drive first; `before_agent`, if given, is called before the
     final agent is read (`irldrive reproduce` waits there for the final agent's second process,
-    `irldrive.irl.final_ahead`)."""
+    `irldrive.irl.final_ahead`). `episodes`: drive that many held-out scenarios instead of the run's
+    `eval.episodes` (the first ones are the same roads: `random_scenarios` draws each from its index)."""
     run = load_run(out)
     config, history = run.config, run.history
+    if episodes is not None:
+        if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
+            from irldrive.errors import UserError
+
+            raise UserError(f"--episodes: expected an integer >= 1, got {episodes!r}")
+        config = dataclasses.replace(config, eval=dataclasses.replace(config.eval, episodes=episodes))
     key, initial = held_out_scenarios(config)
     gamma = config.dqn.gamma
     absorbing = config.dqn.absorbing_collisions
