@@ -96,6 +96,14 @@ def _study(args: argparse.Namespace, root: Path) -> None:
                 # final.retrain: the loop's own final policy, evaluated beside the agent
                 "loop_collision_rate": None if loop is None else loop["collision_rate"],
                 "loop_max_table1_gap": None if loop is None else loop["max_table1_gap"],
+                # the agent's value by its own reward minus the expert's, and that difference's
+                # standard error (None for a mixture: irldrive.eval.evaluate)
+                "value_over_expert": (
+                    agent["value_under_own_reward"] - ev["expert"]["value_under_own_reward"]
+                    if "value_under_own_reward" in agent
+                    else None
+                ),
+                "value_over_expert_stderr": agent.get("value_gap_to_expert_stderr"),
             }
         )
         if not args.json:
@@ -105,6 +113,16 @@ def _study(args: argparse.Namespace, root: Path) -> None:
                 f"{k['car_ahead']} ahead, {k['car_beside']} beside), largest Table 1 gap "
                 f"{r['max_table1_gap']:.3f}, t = {r['t_final']:.3f}, right lane "
                 f"{100 * r['time_per_lane'][0]:.0f}% of the time, in {r['seconds']:.0f} s"
+                + (
+                    ""
+                    if r["value_over_expert"] is None
+                    else f"; its value by its own reward {r['value_over_expert']:+.3f} against the expert's"
+                    + (
+                        ""
+                        if r["value_over_expert_stderr"] is None
+                        else f" (standard error {r['value_over_expert_stderr']:.3f})"
+                    )
+                )
                 + (
                     ""
                     if loop is None
