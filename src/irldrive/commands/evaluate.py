@@ -63,9 +63,16 @@ def run(args: argparse.Namespace) -> int:
         lambda r: "-" if r is ev["expert"] else _f(r["max_table1_gap"]),
     )
     if ev["own_reward_iteration"] is not None:  # a single policy: the reward it was trained on
-        row(
-            f"value by the agent's reward, w({ev['own_reward_iteration']})·mu",
-            lambda r: _f(r["value_under_own_reward"]),
+        row(  # with the standard error of each policy's difference from the expert's value
+            f"value by its reward w({ev['own_reward_iteration']})·mu (s.e. vs expert)",
+            lambda r: (
+                _f(r["value_under_own_reward"])
+                + (
+                    ""
+                    if r.get("value_gap_to_expert_stderr") is None
+                    else f" ({_f(r['value_gap_to_expert_stderr'])})"
+                )
+            ),
         )
     Console().print(table)
     print(f"wrote {Path(args.run_dir) / EVALUATION_FILE}, table1.md, table1.csv")

@@ -11,9 +11,12 @@ the final weights (`irldrive.irl.final_agent`) and the loop's own final policy i
 scenarios for agent, loop policy and expert, where w(i) (unit norm, unshifted) is the reward the agent
 and the loop's final policy were trained on and mu is (1 - gamma)-normalised, so a difference of
 values is (1 - gamma) times the difference of their discounted returns under that reward
-(`irldrive.data.feature_expectations`). The expert never crashes; an expert ahead by the agent's own
-reward says the RL step did not find that reward's best policy, an agent ahead says the reward pays for
-the agent's way of driving, crashes and all. Absent for a mixture (its components had different rewards).
+(`irldrive.data.feature_expectations`); `value_gap_to_expert_stderr` is the standard error of a
+policy's mean difference from the expert's, episode by episode (the same roads). The expert never
+crashes; an expert clearly ahead (by more than two standard errors, as the report reads it) by the
+agent's own reward says the RL step did not find that reward's best policy, an agent clearly ahead
+says the reward pays for the agent's way of driving, crashes and all. Absent for a mixture (its
+components had different rewards).
 """
 
 from __future__ import annotations
