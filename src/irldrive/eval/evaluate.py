@@ -30,7 +30,8 @@ from typing import Any
 import jax
 import numpy as np
 
-from irldrive.data.feature_expectations import batch_episode_feature_sums, feature_expectations_from_batch
+from irldrive.data.feature_expectations import batch_episode_feature_sums
+from irldrive.errors import UserError
 from irldrive.eval.figures import COLLISIONS_FIGURE, write_collisions_figure
 from irldrive.eval.metrics import collision_rate, lane_keeping, lateral_jerk
 from irldrive.eval.table1 import gap_table, paper_table1, table1_cells, table1_csv, table1_markdown
@@ -62,14 +63,10 @@ def load_run(out: Path) -> RunData:
     """Read runs/<name>: its resolved config.toml and irl_state.npz."""
     out = Path(out)
     if not out.is_dir():
-        from irldrive.errors import UserError
-
         raise UserError(f"{out}: no such run directory")
     config = load_experiment(out / "config.toml")
     state = out / STATE_FILE
     if not state.exists():
-        from irldrive.errors import UserError
-
         raise UserError(f"{state}: missing; run `irldrive irl` first")
     return RunData(out=out, config=config, history=IRLHistory.load(state))
 
@@ -149,11 +146,10 @@ def evaluate_run(
     run = load_run(out)
     config, history = run.config, run.history
     if episodes is not None:
-        if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
-            from irldrive.errors import UserError
-
-            raise UserError(f"--episodes: expected an integer >= 1, got {episodes!r}")
-        config = dataclasses.replace(config, eval=dataclasses.replace(config.eval, episodes=episodes))
+        try:  # EvalConfig checks the count
+            config = dataclasses.replace(config, eval=dataclasses.replace(config.eval, episodes=episodes))
+        except ValueError as e:
+            raise UserError(f"--episodes: {e}") from None
     key, initial = held_out_scenarios(config)
     gamma = config.dqn.gamma
     absorbing = config.dqn.absorbing_collisions
@@ -161,18 +157,17 @@ def evaluate_run(
     expert_batch = rollout_episodes(
         scripted_policy(config.demos.expert, config.sim), key, initial, config.sim
     )
-    mu_e_jax, _ = feature_expectations_from_batch(
-        expert_batch, gamma=gamma, n_bins=config.sim.n_bins, absorbing=absorbing
-    )
     expert = driving_metrics(expert_batch, config)
     reward = own_reward(config, history, run.out)
 
-    def episode_values(batch: EpisodeBatch) -> np.ndarray | None:
-        """(E,) float64: each episode's (1 - gamma) discounted return by the agent's own reward."""
-        if reward is None:
-            return None
+    def mu_and_values(batch: EpisodeBatch) -> tuple[np.ndarray, np.ndarray | None]:
+        """mu (float64, `irldrive.data.feature_expectations`) of a batch of episodes, and each episode's
+        (1 - gamma) discounted return by the agent's own reward, (E,) float64 (None for a mixture),
+        from one computation of the episodes' discounted feature sums."""
         sums = batch_episode_feature_sums(batch, gamma, n_bins=config.sim.n_bins, absorbing=absorbing)
-        return np.asarray(sums, np.float64) @ np.asarray(reward[1], np.float64)
+        mu = np.asarray(jax.numpy.mean(sums, axis=0), np.float64)  # as feature_expectations_from_batch
+        values = None if reward is None else np.asarray(sums, np.float64) @ np.asarray(reward[1], np.float64)
+        return mu, values
 
     def drive(agent: Agent, figure: Path | None) -> tuple[dict[str, Any], np.ndarray, np.ndarray | None]:
         """The metrics, mu and episode values of a policy (one network, or a mixture by linearity, which
@@ -186,16 +181,12 @@ def evaluate_run(
             records.append(driving_metrics(batch, config, views=views))
             if figure is not None and c == main_component:
                 write_collisions_figure(batch, config.sim, figure, views=views)
-            mu, _ = feature_expectations_from_batch(
-                batch, gamma=gamma, n_bins=config.sim.n_bins, absorbing=absorbing
-            )
-            mus.append(np.asarray(mu, np.float64))
-            values = episode_values(batch)
+            mu, values = mu_and_values(batch)
+            mus.append(mu)
         lam = [p for _, p in agent]
         return _mix(records, lam), np.tensordot(np.asarray(lam), np.stack(mus), axes=1), values
 
-    mu_e = np.asarray(mu_e_jax, np.float64)
-    expert_values = episode_values(expert_batch)
+    mu_e, expert_values = mu_and_values(expert_batch)
     loop: dict[str, Any] | None = None
     driven: list[tuple[dict[str, Any], np.ndarray | None]] = []  # the others, with their episode values
     if config.final.retrain:  # the loop's own final policy, beside the retrained agent
