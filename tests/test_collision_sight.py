@@ -12,9 +12,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from irldrive.sim.collision_sight import car_in_view, collision_sight
+from irldrive.sim.collision_kinds import batch_collision_kinds
+from irldrive.sim.collision_sight import car_in_view, collision_sight, struck_car_views
 from irldrive.sim.params import SimParams
-from irldrive.sim.rollout import EpisodeBatch
+from irldrive.sim.rollout import EpisodeBatch, rollout_episodes, straight_policy
+from irldrive.sim.scenarios import SCENARIO_NAMES, fixed_scenario, stack_states
 from irldrive.sim.sensors import sensor_distances
 from irldrive.sim.state import SimState
 
@@ -146,10 +148,41 @@ def test_sight_of_a_car_seen_lost_and_struck() -> None:
     np.testing.assert_allclose(sight.last_seen, [0.2, 1.1, 0.2], atol=1e-6)
     np.testing.assert_allclose(sight.longest_gap, [1.2, 0.3, 0.0], atol=1e-6)
     np.testing.assert_array_equal(sight.lost, [True, False, False])
+    # the hand-built car stands still (x = 30 throughout), and the agent runs into its side
+    np.testing.assert_array_equal(sight.speed, [0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(sight.ahead, [False, False, False])
     assert sight.summary() == pytest.approx(
-        {"car_collisions": 3, "lost_from_view": 1, "median_first_seen_s": 1.9, "median_last_seen_s": 0.2}
+        {
+            "car_collisions": 3,
+            "lost_from_view": 1,
+            "median_first_seen_s": 1.9,
+            "median_last_seen_s": 0.2,
+            "median_speed_struck_ahead": None,
+            "median_speed_struck_beside": 0.0,
+        }
     )
     assert "1 of 3 had been out of every sensor's view for 1 s or more" in sight.describe()
+    assert sight.describe().endswith("; the 3 struck beside drove at a median 0.0 m/s")
+
+
+def test_the_struck_cars_speed_is_the_simulators_own() -> None:
+    # straight drivers in the fixed scenarios: the one in the right lane runs into the car ahead
+    init = stack_states([fixed_scenario(n, PARAMS) for n in SCENARIO_NAMES])
+    batch = jax.device_get(rollout_episodes(straight_policy, jax.random.key(0), init, PARAMS))
+    views = struck_car_views(batch, PARAMS)
+    assert views.episode.size >= 1
+    kinds = batch_collision_kinds(batch, PARAMS)
+    assert int(views.ahead.sum()) == kinds.car_ahead and int((~views.ahead).sum()) == kinds.car_beside
+    # a car there from the start drives at the speed its scenario gave it (float32 positions: 1 cm/s)
+    initial = views.start == 0
+    assert initial.any()
+    expected = np.asarray(init.car_speed)[views.episode, views.slot]
+    np.testing.assert_allclose(views.speed[initial], expected[initial], atol=1e-2)
+    # ... and a car respawned on the way at a speed of the simulator's range
+    assert np.all((views.speed > PARAMS.car_speed_min - 1e-2) & (views.speed < PARAMS.car_speed_max + 1e-2))
+    assert collision_sight(batch, PARAMS).summary()["median_speed_struck_ahead"] == pytest.approx(
+        float(np.median(views.speed[views.ahead])), abs=1e-3
+    )
 
 
 def test_collisions_figure_draws_the_car_collisions_and_removes_a_stale_one(tmp_path: Path) -> None:

@@ -8,6 +8,7 @@ import pytest
 
 from irldrive.cli import main
 from irldrive.rl.monitor import read_metrics
+from irldrive.sim.params import SimParams
 
 # The small config of test_rl_train, so the compiled chunk is shared when both run in one process.
 SMALL = [
@@ -59,6 +60,9 @@ def test_train_writes_the_run_and_resume_of_a_finished_run_changes_nothing(tmp_p
     assert kinds["car_ahead"] + kinds["car_beside"] + kinds["car_unseen"] <= sight["car_collisions"]
     assert sight["car_collisions"] <= evaluation["collisions"]
     assert 0 <= sight["lost_from_view"] <= sight["car_collisions"]
+    for where in ("ahead", "beside"):  # the struck cars' speeds, of the simulator's range
+        speed = sight[f"median_speed_struck_{where}"]
+        assert speed is None or SimParams().car_speed_min - 0.01 <= speed <= SimParams().car_speed_max + 0.01
 
     with np.load(out / "q_network.npz") as f:
         before = f["leaf_0000"].copy()

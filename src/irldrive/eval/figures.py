@@ -177,8 +177,9 @@ def collisions_figure(
         draw_paths(ax, [agent_xy], [None], legend=False)
         ax.plot(*agent_xy[-1], "X", color="black", markersize=9, zorder=5)
         out_of_view = float(np.sum(alive[:-1] & ~seen[:-1])) * params.dt  # the steps before the impact
+        speed = "" if np.isnan(sight.speed[r]) else f" ({sight.speed[r]:.1f} m/s)"
         ax.set_title(
-            f"episode {e}: the car struck was first seen {sight.first_seen[r]:.1f} s before the impact; "
+            f"episode {e}: the car struck{speed} was first seen {sight.first_seen[r]:.1f} s before the impact; "
             f"out of every sensor's view for {out_of_view:.1f} s of the last {(t1 - t0) * params.dt:.0f} s",
             fontsize="small",
         )

@@ -15,7 +15,12 @@ Per collision with a car (wall collisions are left out), from an `EpisodeBatch`:
   the collision;
 - *last seen*: seconds of the unbroken stretch in view that ends at the collision;
 - *lost from view*: between the two, the car was out of every ray's view for at least
-  `LOST_SECONDS` without a break (shorter gaps are flickers between rays).
+  `LOST_SECONDS` without a break (shorter gaps are flickers between rays);
+- *speed*: the struck car's speed along the road (m/s), and whether it was *ahead* (as
+  `irldrive.sim.collision_kinds`: its centre ahead of the agent's front half) or beside. The agent
+  always drives faster, so the struck car's speed sets the closing speed, which one frame of binned
+  readings does not show (the paper run's final agents mostly struck slow cars ahead, where the gap
+  closes fastest, and fast cars beside, which stay beside longest: `docs/paper_run.md`).
 
 Plain NumPy over the episodes' arrays after one jitted ray cast (it runs once per evaluation).
 """
@@ -51,6 +56,10 @@ class CollisionSight(NamedTuple):
     longest_gap: np.ndarray
     """(k,) float: seconds of the longest unbroken stretch out of every sensor's view between the
     two (0 if none)."""
+    speed: np.ndarray
+    """(k,) float: the struck car's speed along the road (m/s; NaN if it arrived at the impact)."""
+    ahead: np.ndarray
+    """(k,) bool: the struck car was ahead (its centre ahead of the agent's front half), else beside."""
 
     @property
     def lost(self) -> np.ndarray:
@@ -70,6 +79,8 @@ class CollisionSight(NamedTuple):
             "lost_from_view": int(self.lost.sum()),
             "median_first_seen_s": round(float(np.median(self.first_seen)), 3) if n else None,
             "median_last_seen_s": round(float(np.median(self.last_seen)), 3) if n else None,
+            "median_speed_struck_ahead": _median(self.speed[self.ahead]),
+            "median_speed_struck_beside": _median(self.speed[~self.ahead]),
         }
 
     def describe(self) -> str:
@@ -82,7 +93,18 @@ class CollisionSight(NamedTuple):
             f"was in view without a break for the last {np.median(self.last_seen):.1f} s (median); "
             f"{int(self.lost.sum())} of {n} had been out of every sensor's view for {LOST_SECONDS:g} s or "
             "more in between"
+            + "".join(
+                f"; the {int(pick.sum())} struck {where} drove at a median {value:.1f} m/s"
+                for where, pick in (("ahead", self.ahead), ("beside", ~self.ahead))
+                if (value := _median(self.speed[pick])) is not None
+            )
         )
+
+
+def _median(values: np.ndarray) -> float | None:
+    """The median of the finite values, rounded to 3 decimals (None if there is none)."""
+    finite = values[np.isfinite(values)]
+    return round(float(np.median(finite)), 3) if finite.size else None
 
 
 @partial(jax.jit, static_argnames="params")
@@ -123,6 +145,11 @@ class StruckCarViews(NamedTuple):
     """(k,) int: the step the struck car arrived in its slot (0 if it was there from the start)."""
     seen: np.ndarray
     """(k, T+1) bool: the struck car was in view at step t (False outside [start, length])."""
+    speed: np.ndarray
+    """(k,) float: the struck car's speed along the road (m/s) over the step before the impact (NaN
+    if it arrived in its slot at the impact)."""
+    ahead: np.ndarray
+    """(k,) bool: the struck car's centre was ahead of the agent's front half at the impact."""
 
 
 def struck_car_views(batch: EpisodeBatch, params: SimParams) -> StruckCarViews:
@@ -137,7 +164,9 @@ def struck_car_views(batch: EpisodeBatch, params: SimParams) -> StruckCarViews:
     pick = np.asarray(batch.collision) & touches
     if not pick.any():
         empty = np.zeros(0, np.int64)
-        return StruckCarViews(empty, empty, empty, empty, np.zeros((0, ego.shape[1]), bool))
+        return StruckCarViews(
+            empty, empty, empty, empty, np.zeros((0, ego.shape[1]), bool), np.zeros(0), np.zeros(0, bool)
+        )
     # cast over every episode of the batch, so that one compiled shape serves every evaluation
     car = np.take_along_axis(cars, slot[:, None, None, None], axis=2)[:, :, 0]  # (E, T+1, 5)
     seen = np.asarray(
@@ -153,8 +182,18 @@ def struck_car_views(batch: EpisodeBatch, params: SimParams) -> StruckCarViews:
     starts[:, 1:] = ~alive[:, :-1] | (np.abs(np.diff(car[..., 0], axis=1)) > RESPAWN_JUMP)
     start = np.max(np.where(starts & before, steps[None, :], 0), axis=1)
     in_life = (steps[None, :] >= start[:, None]) & before
+    k = np.arange(length.shape[0])
+    moved = car[k, length, 0] - car[k, np.maximum(length - 1, 0), 0]
+    speed = np.where(length > start, moved / params.dt, np.nan)
+    ahead = car[k, length, 0] - ego[rows[pick], length, 0] > 0.5 * params.car_length
     return StruckCarViews(
-        episode=rows[pick], slot=slot[pick], length=length, start=start, seen=seen & alive & in_life
+        episode=rows[pick],
+        slot=slot[pick],
+        length=length,
+        start=start,
+        seen=seen & alive & in_life,
+        speed=speed,
+        ahead=ahead,
     )
 
 
@@ -179,6 +218,8 @@ def sight_of(views: StruckCarViews, dt: float) -> CollisionSight:
         first_seen=(length - first) * dt,
         last_seen=np.where(seen[rows, length], (length - run_start) * dt, 0.0),
         longest_gap=_longest_run(unseen) * dt,
+        speed=views.speed,
+        ahead=views.ahead,
     )
 
 
