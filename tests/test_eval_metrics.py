@@ -98,3 +98,26 @@ def test_collision_kinds_name_the_car_overlapped_not_the_nearest() -> None:
         road_width=12.0, car_length=4.5, car_width=1.8,
     )  # fmt: skip
     assert kinds == (0, 1, 0, 0)
+
+
+def test_a_mixtures_metrics_weigh_means_sum_counts_and_leave_medians_out() -> None:
+    from irldrive.eval.evaluate import _mix
+
+    one = {
+        "collision_rate": 0.1,
+        "collisions_by_kind": {"wall": 1, "car_ahead": 2},
+        "max_lateral_jerk": 5.0,
+        "struck_car_speed": {"ahead": 8.5, "beside": None},
+    }
+    two = {
+        "collision_rate": 0.3,
+        "collisions_by_kind": {"wall": 0, "car_ahead": 1},
+        "max_lateral_jerk": 7.0,
+        "struck_car_speed": {"ahead": 9.5, "beside": 11.0},
+    }
+    mixed = _mix([one, two], [0.25, 0.75])
+    assert mixed["collision_rate"] == pytest.approx(0.25)
+    assert mixed["collisions_by_kind"] == {"wall": 1, "car_ahead": 3}
+    assert mixed["max_lateral_jerk"] == 7.0
+    assert mixed["struck_car_speed"] is None  # a median of the components' runs is not theirs
+    assert _mix([one], [1.0]) == one  # one policy: its own record

@@ -67,6 +67,15 @@ def test_reproduce_quick_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
         set(sight) == {"car_collisions", "lost_from_view"}
         and sight["lost_from_view"] <= sight["car_collisions"]
     )
+    speeds = ev["agent"]["struck_car_speed"]  # medians of the cars struck (None where none was)
+    assert set(speeds) == {"ahead", "beside"} and ev["expert"]["struck_car_speed"] == {
+        "ahead": None,
+        "beside": None,
+    }
+    assert all(v is None or 8.0 - 0.01 <= v <= 12.0 + 0.01 for v in speeds.values())
+    assert (speeds["ahead"] is None and speeds["beside"] is None) == (sight["car_collisions"] == 0)
+    if sight["car_collisions"]:  # the report says how fast the cars struck drove
+        assert "The cars struck " in (out / "report.md").read_text()
     assert np.asarray(ev["table1_gaps"]).shape == (8, 7)
     report = (out / "report.md").read_text()
     assert "Table 1" in report and "figures/scenarios.png" in report

@@ -101,6 +101,7 @@ def driving_metrics(
     jerk = lateral_jerk(b.ego[..., 2], b.valid, speed=config.sim.speed, dt=config.sim.dt)
     kinds = batch_collision_kinds(b, config.sim)
     sight = sight_of(struck_car_views(b, config.sim) if views is None else views, config.sim.dt)
+    summary = sight.summary()
     time_in_lane = np.bincount(b.lane[b.valid], minlength=config.sim.n_lanes) / max(1, int(b.valid.sum()))
     return {
         "collision_rate": crash.value,
@@ -108,6 +109,8 @@ def driving_metrics(
         "collisions_by_kind": kinds._asdict(),
         # counts only (a mixture sums them over its components' runs, as collisions_by_kind)
         "collision_sight": {"car_collisions": sight.collisions, "lost_from_view": int(sight.lost.sum())},
+        # medians (m/s; None without such a collision), which do not mix: None for a mixture
+        "struck_car_speed": {where: summary[f"median_speed_struck_{where}"] for where in ("ahead", "beside")},
         "lane_keeping": lk.share_within,
         "mean_abs_lane_offset": lk.mean_abs_offset,
         "lane_changes_per_episode": lk.lane_changes_per_episode,
@@ -118,14 +121,20 @@ def driving_metrics(
     }
 
 
+UNMIXED = ("struck_car_speed",)
+"""Metrics of one policy's episodes that a mixture's components do not combine into (medians)."""
+
+
 def _mix(records: list[dict[str, Any]], weights: list[float]) -> dict[str, Any]:
-    """lambda-weighted mean of metric records (maxima take the maximum)."""
+    """lambda-weighted mean of metric records (maxima take the maximum; UNMIXED: None)."""
     if len(records) == 1:
         return records[0]
     out: dict[str, Any] = {}
     for key in records[0]:
         values = [r[key] for r in records]
-        if isinstance(values[0], dict):  # counts: summed over the components' runs
+        if key in UNMIXED:
+            out[key] = None
+        elif isinstance(values[0], dict):  # counts: summed over the components' runs
             out[key] = {k: sum(v[k] for v in values) for k in values[0]}
         elif key.startswith("max_"):
             out[key] = max(values)

@@ -15,7 +15,7 @@ from irldrive.errors import UserError
 from irldrive.eval.evaluate import EVALUATION_FILE, RunData, figure_scenarios, load_run
 from irldrive.eval.figures import COLLISIONS_FIGURE, margin_figure, scenario_paths_figure, weights_figure
 from irldrive.eval.table1 import paper_table1, table1_markdown
-from irldrive.experiment import experiment_to_dict
+from irldrive.experiment import ExperimentConfig, experiment_to_dict
 from irldrive.experts.scripted import scripted_policy
 from irldrive.io import atomic_write_text
 from irldrive.irl.final_agent import final_rl_dir
@@ -162,6 +162,22 @@ def _final_agent_text(run: RunData, best: int, rel: dict[str, str]) -> tuple[str
     return line, (f"\n![the final agent's learning curve]({curve})\n" if curve else "")
 
 
+def _struck_speeds(speeds: dict[str, float | None] | None, config: ExperimentConfig) -> str:
+    """A sentence on the struck cars' median speeds against the simulator's range ("" for a mixture
+    or an evaluation written before they were measured)."""
+    if not speeds:
+        return ""
+    parts = [f"{where} drove at a median {v:.1f} m/s" for where, v in speeds.items() if v is not None]
+    if not parts:
+        return ""
+    sim = config.sim
+    return (
+        f" The cars struck {', those struck '.join(parts)} (the other cars drive at "
+        f"{sim.car_speed_min:g}-{sim.car_speed_max:g} m/s, the agent at {sim.speed:g}; one frame of binned "
+        "readings does not show the closing speed)."
+    )
+
+
 def _value_verdict(gap: float, stderr: float | None) -> str:
     """What the agent's value minus the expert's, by the agent's own reward, says (two standard errors
     apart, or not)."""
@@ -303,6 +319,7 @@ def write_report(out: Path, *, drawn: dict[str, Path] | None = None) -> Path:
             "20-38 m ahead reads on no sensor); in the "
             f"other {n_car - n_lost} the agent had the car in view, but for flickers between rays, and did not "
             "get out of its way."
+            + _struck_speeds(a.get("struck_car_speed"), config)
             + (f" `{COLLISIONS_FIGURE}` draws the first four." if has_collisions_figure else "")
         )
     if cells.max() > paper.max():
