@@ -36,6 +36,11 @@ def _f(v: float, pct: bool = False) -> str:
     return f"{100 * v:.1f}%" if pct else f"{v:.3f}"
 
 
+def _struck_speeds(r: dict[str, Any]) -> str:
+    speeds = r["struck_car_speed"] or {}
+    return " / ".join("-" if speeds.get(w) is None else f"{speeds[w]:.1f}" for w in ("ahead", "beside"))
+
+
 def run(args: argparse.Namespace) -> int:
     ev = evaluate_run(args.run_dir, episodes=args.episodes)
     columns = {"agent": ev["agent"]}
@@ -54,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
         f"car collisions after losing the car >= {LOST_SECONDS:g} s",
         lambda r: "{lost_from_view}/{car_collisions}".format(**r["collision_sight"]),
     )
+    if ev["agent"]["struck_car_speed"] is not None:  # not for a mixture (medians do not mix)
+        row("cars struck ahead / beside: median speed (m/s)", _struck_speeds)
     row("lane keeping (within 0.5 m)", lambda r: _f(r["lane_keeping"], True))
     row("mean |lane offset| (m)", lambda r: _f(r["mean_abs_lane_offset"]))
     row("RMS lateral jerk (m/s^3)", lambda r: _f(r["rms_lateral_jerk"]))
