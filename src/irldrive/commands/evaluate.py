@@ -36,7 +36,7 @@ def _f(v: float, pct: bool = False) -> str:
     return f"{100 * v:.1f}%" if pct else f"{v:.3f}"
 
 
-def _struck_speeds(r: dict[str, Any]) -> str:
+def _struck_speed_cell(r: dict[str, Any]) -> str:
     speeds = r["struck_car_speed"] or {}
     return " / ".join("-" if speeds.get(w) is None else f"{speeds[w]:.1f}" for w in ("ahead", "beside"))
 
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
         lambda r: "{lost_from_view}/{car_collisions}".format(**r["collision_sight"]),
     )
     if ev["agent"]["struck_car_speed"] is not None:  # not for a mixture (medians do not mix)
-        row("cars struck ahead / beside: median speed (m/s)", _struck_speeds)
+        row("cars struck ahead / beside: median speed (m/s)", _struck_speed_cell)
     row("lane keeping (within 0.5 m)", lambda r: _f(r["lane_keeping"], True))
     row("mean |lane offset| (m)", lambda r: _f(r["mean_abs_lane_offset"]))
     row("RMS lateral jerk (m/s^3)", lambda r: _f(r["rms_lateral_jerk"]))
