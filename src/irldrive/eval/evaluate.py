@@ -101,7 +101,6 @@ def driving_metrics(
     jerk = lateral_jerk(b.ego[..., 2], b.valid, speed=config.sim.speed, dt=config.sim.dt)
     kinds = batch_collision_kinds(b, config.sim)
     sight = sight_of(struck_car_views(b, config.sim) if views is None else views, config.sim.dt)
-    summary = sight.summary()
     time_in_lane = np.bincount(b.lane[b.valid], minlength=config.sim.n_lanes) / max(1, int(b.valid.sum()))
     return {
         "collision_rate": crash.value,
@@ -110,7 +109,7 @@ def driving_metrics(
         # counts only (a mixture sums them over its components' runs, as collisions_by_kind)
         "collision_sight": {"car_collisions": sight.collisions, "lost_from_view": int(sight.lost.sum())},
         # medians (m/s; None without such a collision), which do not mix: None for a mixture
-        "struck_car_speed": {where: summary[f"median_speed_struck_{where}"] for where in ("ahead", "beside")},
+        "struck_car_speed": sight.median_struck_speeds(),
         "lane_keeping": lk.share_within,
         "mean_abs_lane_offset": lk.mean_abs_offset,
         "lane_changes_per_episode": lk.lane_changes_per_episode,

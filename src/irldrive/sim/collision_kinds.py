@@ -66,7 +66,7 @@ def collision_kinds(
     dx = np.zeros_like(x)
     if boxes.shape[1] > 0:
         dx = np.take_along_axis(boxes[..., 0], struck[:, None], axis=1)[:, 0] - x
-    ahead = ~wall & (dx > hl)
+    ahead = ~wall & car_is_ahead(dx, car_length)
     beside = ~wall & ~ahead & (dx + hl >= 0.0)
     return CollisionKinds(
         wall=int(wall.sum()),
@@ -74,6 +74,12 @@ def collision_kinds(
         car_beside=int(beside.sum()),
         car_unseen=int((~wall & ~ahead & ~beside).sum()),
     )
+
+
+def car_is_ahead(dx: np.ndarray, car_length: float) -> np.ndarray:
+    """Whether a struck car counts as ahead: its centre dx (m, along the road from the agent's centre)
+    ahead of the agent's front half (dx > car_length / 2); otherwise beside (or unseen behind)."""
+    return dx > 0.5 * car_length
 
 
 def struck_car(

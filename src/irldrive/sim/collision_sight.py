@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from irldrive.sim.collision_kinds import struck_car
+from irldrive.sim.collision_kinds import car_is_ahead, struck_car
 from irldrive.sim.geometry import ray_box_distance_dir
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch
@@ -79,24 +79,31 @@ class CollisionSight(NamedTuple):
             "lost_from_view": int(self.lost.sum()),
             "median_first_seen_s": round(float(np.median(self.first_seen)), 3) if n else None,
             "median_last_seen_s": round(float(np.median(self.last_seen)), 3) if n else None,
-            "median_speed_struck_ahead": _median(self.speed[self.ahead]),
-            "median_speed_struck_beside": _median(self.speed[~self.ahead]),
+            **{f"median_speed_struck_{where}": v for where, v in self.median_struck_speeds().items()},
         }
+
+    def median_struck_speeds(self) -> dict[str, float | None]:
+        """{"ahead": m/s, "beside": m/s}: the median speed of the cars struck there (None if none)."""
+        return {where: _median(self.speed[pick]) for where, pick in self._struck_where()}
+
+    def _struck_where(self) -> tuple[tuple[str, np.ndarray], ...]:
+        return (("ahead", self.ahead), ("beside", ~self.ahead))
 
     def describe(self) -> str:
         """One sentence for the command line ("" without a collision with a car)."""
         n = self.collisions
         if n == 0:
             return ""
+        speeds = self.median_struck_speeds()
         return (
             f"the car struck was first seen a median {np.median(self.first_seen):.1f} s before the impact and "
             f"was in view without a break for the last {np.median(self.last_seen):.1f} s (median); "
             f"{int(self.lost.sum())} of {n} had been out of every sensor's view for {LOST_SECONDS:g} s or "
             "more in between"
             + "".join(
-                f"; the {int(pick.sum())} struck {where} drove at a median {value:.1f} m/s"
-                for where, pick in (("ahead", self.ahead), ("beside", ~self.ahead))
-                if (value := _median(self.speed[pick])) is not None
+                f"; the {int(pick.sum())} struck {where} drove at a median {speeds[where]:.1f} m/s"
+                for where, pick in self._struck_where()
+                if speeds[where] is not None
             )
         )
 
@@ -185,7 +192,7 @@ def struck_car_views(batch: EpisodeBatch, params: SimParams) -> StruckCarViews:
     k = np.arange(length.shape[0])
     moved = car[k, length, 0] - car[k, np.maximum(length - 1, 0), 0]
     speed = np.where(length > start, moved / params.dt, np.nan)
-    ahead = car[k, length, 0] - ego[rows[pick], length, 0] > 0.5 * params.car_length
+    ahead = car_is_ahead(car[k, length, 0] - ego[rows[pick], length, 0], params.car_length)
     return StruckCarViews(
         episode=rows[pick],
         slot=slot[pick],
