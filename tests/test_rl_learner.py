@@ -20,7 +20,7 @@ from irldrive.rl.learner import (
     td_target,
     update_step,
 )
-from irldrive.rl.network import init_q_network, network_flops
+from irldrive.rl.network import init_q_network, network_flops, quantile_levels
 from irldrive.rl.replay import Batch
 from irldrive.sim.sensors import features_from_bins
 
@@ -251,6 +251,9 @@ def test_loss_gradient_does_not_flow_into_the_target():
         ("priority_beta_start", -0.1),
         ("learning_rate_end_fraction", 1.5),
         ("learning_rate_end_fraction", -0.1),
+        ("quantiles", 1),
+        ("quantiles", -2),
+        ("quantiles", 2.5),
     ],
 )
 def test_config_rejects_bad_values(field, value):
@@ -325,3 +328,102 @@ def test_a_one_step_batch_in_the_n_step_layout_gives_the_one_step_loss():
         a, _ = dqn_loss(online, target, batch, w, config)
         b, _ = dqn_loss(online, target, n_step, w, config)
         np.testing.assert_allclose(a, b, rtol=1e-6)
+
+
+# ---- QR-DQN (dqn.quantiles) ----
+
+
+def _quantile_net(seed, n_quantiles, hidden=(8, 8)):
+    return init_q_network(
+        jax.random.key(seed), n_features=208, n_actions=3, hidden=hidden, n_bins=16, quantiles=n_quantiles
+    )
+
+
+def test_a_quantile_networks_q_values_are_the_mean_of_each_actions_quantiles():
+    q = _quantile_net(0, 5)
+    bins = jax.random.randint(jax.random.key(1), (7, 13), 0, 16)
+    theta = q.quantiles_from_bins(bins)
+    assert theta.shape == (7, 3, 5) and q.n_actions == 3 and q.layers[-1].out_features == 15
+    np.testing.assert_allclose(q.q_values_from_bins(bins), theta.mean(axis=-1), rtol=1e-6)
+    np.testing.assert_allclose(
+        q.q_values(features_from_bins(bins, 16)), theta.mean(axis=-1), rtol=1e-5, atol=1e-6
+    )
+    np.testing.assert_allclose(quantile_levels(4), [0.125, 0.375, 0.625, 0.875])
+
+
+def _reference_quantile_loss(theta_online, theta_next, actions, reward, terminated, gamma, kappa, double_q):
+    """Dabney et al. 2018, eq. 10, written out with loops over rows and atoms (NumPy, float64)."""
+    b_rows, n = theta_online.shape[0], theta_online.shape[2]
+    tau = (np.arange(n) + 0.5) / n
+    chooser = double_q if double_q is not None else theta_next.mean(axis=2)
+    losses, td = [], []
+    for b in range(b_rows):
+        best = int(np.argmax(chooser[b]))
+        y = np.array(
+            [reward[b] + (0.0 if terminated[b] else gamma * theta_next[b, best, j]) for j in range(n)]
+        )
+        est = theta_online[b, actions[b]]
+        row = 0.0
+        for i in range(n):
+            for j in range(n):
+                u = y[j] - est[i]
+                huber = 0.5 * u * u if abs(u) <= kappa else kappa * (abs(u) - 0.5 * kappa)
+                row += abs(tau[i] - (1.0 if u < 0 else 0.0)) * huber / kappa / n
+        losses.append(row)
+        td.append(y.mean() - est.mean())
+    return np.mean(losses), np.array(td)
+
+
+@settings(max_examples=8, deadline=None)
+@given(
+    seed=st.integers(0, 2**16),
+    n_quantiles=st.sampled_from([2, 5]),
+    kappa=st.sampled_from([0.5, 10.0]),
+    double=st.booleans(),
+)
+def test_the_quantile_loss_is_qr_dqns_quantile_huber_loss(seed, n_quantiles, kappa, double):
+    cfg = DQNConfig(hidden=(8, 8), quantiles=n_quantiles, huber_delta=kappa, gamma=0.9, double_dqn=double)
+    online, target = _quantile_net(seed, n_quantiles), _quantile_net(seed + 1, n_quantiles)
+    batch = _batch(jax.random.key(seed), n=6)
+    w = jnp.linspace(-1, 1, 208)
+    loss, info = dqn_loss(online, target, batch, w, cfg)
+    want_loss, want_td = _reference_quantile_loss(
+        np.asarray(online.quantiles_from_bins(batch.bins), np.float64),
+        np.asarray(target.quantiles_from_bins(batch.next_bins), np.float64),
+        np.asarray(batch.actions),
+        np.asarray(linear_reward(w, batch.next_bins, 16), np.float64),
+        np.asarray(batch.terminated),
+        0.9,
+        kappa,
+        np.asarray(online.q_values_from_bins(batch.next_bins)) if double else None,
+    )
+    np.testing.assert_allclose(loss, want_loss, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(info.td_error, want_td, rtol=1e-4, atol=1e-5)
+
+
+def test_quantile_updates_fit_the_quantiles_of_a_spread_of_returns():
+    """One state, one action, terminal transitions whose rewards are 0, 1, 2, 3 equally often: the
+    learned quantiles at the levels 1/8, 3/8, 5/8, 7/8 approach 0, 1, 2, 3 (the quantile function of
+    that distribution) and their mean its mean, 1.5."""
+    cfg = DQNConfig(hidden=(16,), quantiles=4, huber_delta=0.01, learning_rate=3e-2, gamma=0.9)
+    online = target = _quantile_net(0, 4, hidden=(16,))
+    bins = jnp.zeros((64, 13), jnp.int32)
+    next_bins = jnp.tile(jnp.arange(4, dtype=jnp.int32)[:, None], (16, 13))  # sensor 0's bin k ...
+    w = jnp.zeros(208).at[jnp.arange(4)].set(jnp.arange(4.0))  # ... pays k; the others nothing
+    batch = Batch(
+        bins=bins, actions=jnp.zeros(64, jnp.int32), next_bins=next_bins, terminated=jnp.ones(64, bool)
+    )
+    opt_state = adam_init(online)
+    step = jax.jit(lambda o, s: update_step(o, target, s, batch, w, cfg)[:2])
+    for _ in range(1500):
+        online, opt_state = step(online, opt_state)
+    theta = online.quantiles_from_bins(bins[:1])[0, 0]
+    np.testing.assert_allclose(theta, [0.0, 1.0, 2.0, 3.0], atol=0.1)
+    np.testing.assert_allclose(online.q_values_from_bins(bins[:1])[0, 0], 1.5, atol=0.05)
+
+
+def test_advantage_learning_needs_expected_values():
+    from irldrive.config import from_dict
+
+    with pytest.raises(UserError, match=r"advantage_learning.*quantiles"):
+        from_dict(DQNConfig, {"quantiles": 8, "advantage_learning": 0.5}, where="test [dqn]")

@@ -151,6 +151,26 @@ def test_a_checkpoint_or_network_of_another_shape_is_a_user_error(tmp_path):
         load_checkpoint(tmp_path / "junk.npz", config=SMALL, params=PARAMS)
 
 
+def test_a_quantile_session_is_deterministic_saves_its_quantiles_and_refuses_another_count(tmp_path):
+    """QR-DQN (`dqn.quantiles`) through the whole session: the loop, the saved network and its
+    checkpoint (one more compilation of the tiny chunk)."""
+    cfg = dataclasses.replace(SMALL, quantiles=4, total_steps=400)
+    a = train(cfg, W, PARAMS, out_dir=tmp_path)
+    b = train(cfg, W, PARAMS)
+    _assert_same(a.state, b.state)
+    assert int(a.state.n_updates) > 0 and a.q_network.quantiles == 4 and a.q_network.n_actions == 3
+    q, saved, _ = load_q_network(tmp_path / "q_network.npz")
+    assert saved.quantiles == 4 and q.quantiles == 4
+    bins = np.zeros((2, 13), np.int32)
+    np.testing.assert_array_equal(q.quantiles_from_bins(bins), a.q_network.quantiles_from_bins(bins))
+    path = tmp_path / "ckpt.npz"
+    save_checkpoint(path, a.state, weights=W, config=cfg, params=PARAMS)
+    with pytest.raises(UserError, match=r"4 quantiles per action.*asks for 0"):
+        load_checkpoint(path, config=dataclasses.replace(cfg, quantiles=0), params=PARAMS)
+    with pytest.raises(UserError, match="quantiles"):
+        train(SMALL, W, PARAMS, init=a.q_network)
+
+
 def test_the_update_budget_the_config_announces_is_the_one_made():
     result = train(SMALL, W, PARAMS)
     assert int(result.state.n_updates) == SMALL.session_updates()

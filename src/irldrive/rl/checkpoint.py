@@ -97,6 +97,11 @@ def load_checkpoint(path: Path, *, config: DQNConfig, params: SimParams) -> tupl
             f"{path}: written for a Q-network with hidden layers {list(saved_config.hidden)}, "
             f"but the config asks for {list(config.hidden)}"
         )
+    if saved_config.quantiles != config.quantiles:
+        raise UserError(
+            f"{path}: written for a Q-network of {saved_config.quantiles} quantiles per action "
+            f"(dqn.quantiles), but the config asks for {config.quantiles}"
+        )
     if saved_params.n_features != params.n_features:
         raise UserError(
             f"{path}: written for {saved_params.n_features} input features, the simulator has {params.n_features}"
@@ -135,6 +140,7 @@ def load_q_network(path: Path) -> tuple[QNetwork, DQNConfig, SimParams]:
             n_actions=N_ACTIONS,
             hidden=config.hidden,
             n_bins=params.n_bins,
+            quantiles=config.quantiles,
         ),
         jax.random.key(0),
     )

@@ -72,6 +72,19 @@ class DQNConfig:
     copies (`irldrive.experiment`, `irldrive.groundtruth.experts`)."""
     double_dqn: bool = False
     """Double DQN: the online network picks the next action, the target network values it."""
+    quantiles: int = 0
+    """QR-DQN (Dabney et al. 2018) with this many quantiles per action; 0: the expected-value DQN. The
+    output layer then has n_actions * quantiles units, estimating the quantiles of each action's
+    return at the levels (2i + 1) / (2 quantiles); an action's Q-value (what acting, the greedy policy
+    and Double DQN's choice read) is their mean, and the loss is the quantile Huber loss (threshold
+    `huber_delta`) against the target distribution r + gamma^n theta_target(s', a*)
+    (`irldrive.rl.learner.quantile_loss`). On the paper run's final agent (the w(6) of loops S = 0..9,
+    `irldrive train --weights ... --set dqn.learning_rate=1e-3 --eval-episodes 1000`, 2026-12-18) 32
+    quantiles crashed on 1.2% of the test roads on average over twenty sessions (dqn.seed S and
+    S + 10) against 1.9%, fewer in 15 of the 20 pairs (a mean difference of -0.67 points, standard
+    error 0.26), at 1.4 times the training time (55 s against 39 s a session, two side by side;
+    docs/paper_run.md). Not a default: the paper run's time would pass its 3 minutes on the machine's
+    slower days, and its figures would be re-measured."""
     n_step: int = 5
     """Steps of reward summed before the target bootstraps (1: plain DQN; n: sum_{k<n} gamma^k r_{t+k}
     + gamma^n V(s_{t+n}), cut at the episode's end), so a collision's cost reaches n steps back per
@@ -219,6 +232,12 @@ class DQNConfig:
             raise ValueError(f"exploration_fraction must lie in [0, 1], got {self.exploration_fraction!r}")
         if not (_is_float(self.advantage_learning) and 0.0 <= self.advantage_learning < 1.0):
             raise ValueError(f"advantage_learning must lie in [0, 1), got {self.advantage_learning!r}")
+        if not (_is_int(self.quantiles) and (self.quantiles == 0 or self.quantiles >= 2)):
+            raise ValueError(
+                f"quantiles must be 0 (expected values) or an integer >= 2, got {self.quantiles!r}"
+            )
+        if self.quantiles and self.advantage_learning:
+            raise ValueError("advantage_learning works on expected values: it needs quantiles = 0")
         if not (_is_float(self.priority_alpha) and 0.0 <= self.priority_alpha <= 1.0):
             raise ValueError(f"priority_alpha must lie in [0, 1], got {self.priority_alpha!r}")
         if not (_is_float(self.priority_beta_start) and 0.0 <= self.priority_beta_start <= 1.0):

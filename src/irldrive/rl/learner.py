@@ -9,7 +9,9 @@ of a collision state (the last one counted in mu) are rewarded before the episod
 Two options of `DQNConfig` change the target and keep that agreement: `n_step` sums n rewards of the
 same road before bootstrapping (cut at the episode's end), which changes only how fast values
 propagate; `absorbing_collisions` makes a collision state absorbing, its reward counting for ever,
-as `irldrive.data.feature_expectations` then counts its tail in mu.
+as `irldrive.data.feature_expectations` then counts its tail in mu. With `quantiles` > 0 the network
+estimates quantiles of the return and `quantile_loss` replaces the Huber loss (QR-DQN); the targets
+are the same, atom by atom.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import jax.numpy as jnp
 import optax
 
 from irldrive.rl.config import DQNConfig
-from irldrive.rl.network import QNetwork
+from irldrive.rl.network import QNetwork, quantile_levels
 from irldrive.rl.replay import Batch
 from irldrive.sim.sensors import feature_index
 
@@ -125,6 +127,10 @@ def dqn_loss(
         pick = ret.last[:, None]
         next_bins = jnp.take_along_axis(batch.next_bins, pick[:, :, None], axis=1)[:, 0]
         terminated = jnp.take_along_axis(batch.terminated, pick, axis=1)[:, 0]
+    if config.quantiles:
+        return quantile_loss(
+            online, target, batch, next_bins, terminated, reward, config, importance, discount, last_reward
+        )
     next_q_target = target.q_values_from_bins(next_bins)
     next_q_online = online.q_values_from_bins(next_bins) if config.double_dqn else None
     y = jax.lax.stop_gradient(
@@ -149,6 +155,60 @@ def dqn_loss(
     per_row = optax.huber_loss(q, y, delta=config.huber_delta)
     loss = jnp.mean(per_row if importance is None else importance * per_row)
     return loss, LossInfo(loss=loss, q_mean=jnp.mean(q), td_error=y - q)
+
+
+def quantile_loss(
+    online: QNetwork,
+    target: QNetwork,
+    batch: Batch,
+    next_bins: jax.Array,
+    terminated: jax.Array,
+    reward: jax.Array,
+    config: DQNConfig,
+    importance: jax.Array | None = None,
+    discount: jax.Array | None = None,
+    last_reward: jax.Array | None = None,
+) -> tuple[jax.Array, LossInfo]:
+    """QR-DQN's loss (Dabney et al. 2018, eq. 10 with the Huber threshold kappa = huber_delta).
+
+    The target distribution of transition b is the N atoms y_bj = r_b + discount_b theta_target(s'_b,
+    a*)_j (`td_target` per atom, so a collision gives r alone, or the absorbing tail), where a* is the
+    action of the largest mean quantile under the target network (the online network with
+    `double_dqn`). With u_bij = y_bj - theta_online(s_b, a_b)_i, the loss of row b is sum_i mean_j
+    |tau_i - 1{u_bij < 0}| Huber_kappa(u_bij) / kappa, at tau_i = `quantile_levels(N)`; rows are
+    weighed by `importance` as in `dqn_loss`. Shapes: next_bins (B, n_sensors), terminated, reward,
+    discount, last_reward (B,). The TD error given to the priorities is the mean target minus the
+    mean estimate (the expected-value TD error of the two distributions)."""
+    next_theta = target.quantiles_from_bins(next_bins)  # (B, A, N)
+    chooser = online.q_values_from_bins(next_bins) if config.double_dqn else next_theta.mean(axis=-1)
+    best = jnp.argmax(chooser, axis=-1)
+    atoms = jnp.take_along_axis(next_theta, best[:, None, None], axis=1)[:, 0]  # (B, N)
+    # each atom as a one-action target: td_target's max over a single column is that column
+    y = jax.vmap(
+        lambda column: td_target(
+            reward=reward,
+            terminated=terminated,
+            next_q_target=column[:, None],
+            gamma=config.gamma,
+            absorbing=config.absorbing_collisions,
+            discount=discount,
+            last_reward=last_reward,
+        ),
+        in_axes=1,
+        out_axes=1,
+    )(atoms)
+    y = jax.lax.stop_gradient(y)  # (B, N)
+    theta = jnp.take_along_axis(online.quantiles_from_bins(batch.bins), batch.actions[:, None, None], axis=1)[
+        :, 0
+    ]
+    u = y[:, None, :] - theta[:, :, None]  # (B, N_i, N_j)
+    tau = quantile_levels(config.quantiles)
+    weight = jnp.abs(tau[None, :, None] - (u < 0).astype(jnp.float32))
+    huber = optax.huber_loss(u, delta=config.huber_delta) / config.huber_delta
+    per_row = jnp.sum(jnp.mean(weight * huber, axis=2), axis=1)
+    loss = jnp.mean(per_row if importance is None else importance * per_row)
+    q = jnp.mean(theta, axis=1)
+    return loss, LossInfo(loss=loss, q_mean=jnp.mean(q), td_error=jnp.mean(y, axis=1) - q)
 
 
 class AdamState(NamedTuple):

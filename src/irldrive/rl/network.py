@@ -12,6 +12,10 @@ update took 193 us against the dense layer's 239 us at batch 32, 323 against 399
 (On a 2.0 GHz Xeon an earlier measurement found no gain, 369 vs 369 us; and gathering *columns* of
 `eqx.nn.Linear`'s (out, in) weight was 2x slower than the dense matmul there.) `q_values` keeps the
 dense product for inputs that are not one-hot.
+
+With `quantiles` = N > 0 (`DQNConfig.quantiles`, QR-DQN) the output layer has 3 N units, N quantiles
+of each action's return; `q_values*` then give each action's mean and `quantiles_from_bins` the
+quantiles themselves (the loss: `irldrive.rl.learner.quantile_loss`).
 """
 
 from __future__ import annotations
@@ -46,13 +50,17 @@ class FeatureLayer(eqx.Module):
 
 
 class QNetwork(eqx.Module):
-    """A fully connected network from features to one value per action."""
+    """A fully connected network from features to one value per action: the action's expected
+    return, or (`quantiles` > 0, QR-DQN) `quantiles` quantiles of its return, whose mean is its value."""
 
     layers: tuple[FeatureLayer | eqx.nn.Linear, ...]
     """Input layer (a FeatureLayer: weight (in, out)), then the hidden and output layers
-    (`eqx.nn.Linear`: weight (out, in)); float32, biases (out,)."""
+    (`eqx.nn.Linear`: weight (out, in)); float32, biases (out,). The output layer has n_actions
+    units, or n_actions * quantiles (action-major: action a's quantiles are units a N .. a N + N - 1)."""
     n_bins: int = eqx.field(static=True)
     """Bins per sensor of the one-hot input (16)."""
+    quantiles: int = eqx.field(static=True, default=0)
+    """Quantiles per action (`DQNConfig.quantiles`); 0: one expected value per action."""
 
     @property
     def n_features(self) -> int:
@@ -61,8 +69,8 @@ class QNetwork(eqx.Module):
 
     @property
     def n_actions(self) -> int:
-        """Output size (3)."""
-        return self.layers[-1].out_features  # type: ignore[return-value]
+        """Actions (3)."""
+        return self.layers[-1].out_features // max(self.quantiles, 1)  # type: ignore[operator]
 
     @property
     def hidden(self) -> tuple[int, ...]:
@@ -73,15 +81,33 @@ class QNetwork(eqx.Module):
         """The dense forward pass: (..., n_features) float32 -> (..., n_actions) float32."""
         first = self.layers[0]
         assert isinstance(first, FeatureLayer)
-        return self._above_first(first(features))
+        return self._values(self._above_first(first(features)))
 
     def q_values_from_bins(self, bins: jax.Array) -> jax.Array:
-        """Q-values of the one-hot features of `bins`: (..., n_sensors) int -> (..., n_actions) float32.
+        """Q-values of the one-hot features of `bins`: (..., n_sensors) int -> (..., n_actions) float32
+        (with quantiles, the mean of each action's quantiles).
 
         Equal to `q_values(features_from_bins(bins))` up to the order of the float sums."""
+        return self._values(self._outputs_from_bins(bins))
+
+    def quantiles_from_bins(self, bins: jax.Array) -> jax.Array:
+        """The return quantiles of a QR-DQN network: (..., n_sensors) int -> (..., n_actions, quantiles)
+        float32, at the levels (2i + 1) / (2 quantiles), i = 0 .. quantiles - 1 (`quantile_levels`)."""
+        assert self.quantiles > 0, "an expected-value network has no quantiles"
+        out = self._outputs_from_bins(bins)
+        return out.reshape(*out.shape[:-1], self.n_actions, self.quantiles)
+
+    def _outputs_from_bins(self, bins: jax.Array) -> jax.Array:
+        """The output layer's units for the one-hot features of `bins`."""
         first = self.layers[0]
         assert isinstance(first, FeatureLayer)
         return self._above_first(first.from_active(feature_index(bins.astype(jnp.int32), self.n_bins)))
+
+    def _values(self, out: jax.Array) -> jax.Array:
+        """One value per action from the output units: themselves, or the mean of each action's quantiles."""
+        if self.quantiles == 0:
+            return out
+        return out.reshape(*out.shape[:-1], self.n_actions, self.quantiles).mean(axis=-1)
 
     def _above_first(self, h: jax.Array) -> jax.Array:
         """ReLU of the first layer's output, then the layers above it."""
@@ -91,12 +117,24 @@ class QNetwork(eqx.Module):
         return h
 
 
+def quantile_levels(quantiles: int) -> jax.Array:
+    """(quantiles,) float32: the midpoints (2i + 1) / (2 quantiles) that QR-DQN's outputs estimate."""
+    return (jnp.arange(quantiles, dtype=jnp.float32) + 0.5) / quantiles
+
+
 def init_q_network(
-    key: jax.Array, *, n_features: int, n_actions: int, hidden: tuple[int, ...], n_bins: int
+    key: jax.Array,
+    *,
+    n_features: int,
+    n_actions: int,
+    hidden: tuple[int, ...],
+    n_bins: int,
+    quantiles: int = 0,
 ) -> QNetwork:
     """A fresh network with equinox's default (uniform fan-in) initialisation, as torch's Linear
-    (the input layer: the same draw as `eqx.nn.Linear`, stored transposed)."""
-    sizes = (n_features, *hidden, n_actions)
+    (the input layer: the same draw as `eqx.nn.Linear`, stored transposed); `quantiles` > 0: an
+    output layer of n_actions * quantiles units (QR-DQN)."""
+    sizes = (n_features, *hidden, n_actions * max(quantiles, 1))
     keys = jax.random.split(key, len(sizes) - 1)
     linear = [eqx.nn.Linear(i, o, key=k) for i, o, k in zip(sizes[:-1], sizes[1:], keys, strict=True)]
     first = linear[0]
@@ -104,7 +142,7 @@ def init_q_network(
     feature_layer = FeatureLayer(
         weight=first.weight.T, bias=first.bias, in_features=n_features, out_features=sizes[1]
     )
-    return QNetwork(layers=(feature_layer, *linear[1:]), n_bins=n_bins)
+    return QNetwork(layers=(feature_layer, *linear[1:]), n_bins=n_bins, quantiles=quantiles)
 
 
 def network_flops(*, n_features: int, n_actions: int, hidden: tuple[int, ...]) -> int:

@@ -75,10 +75,11 @@ class TrainResult:
 
 
 def _check_network(q: QNetwork, config: DQNConfig, params: SimParams, what: str) -> None:
-    if q.hidden != config.hidden or q.n_features != params.n_features:
+    if q.hidden != config.hidden or q.n_features != params.n_features or q.quantiles != config.quantiles:
         raise UserError(
-            f"{what}: a Q-network of {q.n_features} inputs and hidden layers {list(q.hidden)}, but the "
-            f"config asks for {params.n_features} inputs and {list(config.hidden)}"
+            f"{what}: a Q-network of {q.n_features} inputs, hidden layers {list(q.hidden)} and "
+            f"{q.quantiles} quantiles per action, but the config asks for {params.n_features} inputs, "
+            f"{list(config.hidden)} and {config.quantiles} (dqn.quantiles)"
         )
 
 

@@ -73,6 +73,7 @@ def init_train_state(
             n_actions=N_ACTIONS,
             hidden=config.hidden,
             n_bins=params.n_bins,
+            quantiles=config.quantiles,
         )
     return _fresh_train_state(online, k_env, k_run, config.n_envs, config.buffer_size, params)
 
