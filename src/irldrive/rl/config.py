@@ -82,9 +82,10 @@ class DQNConfig:
     `irldrive train --weights ... --set dqn.learning_rate=1e-3 --eval-episodes 1000`, 2026-12-18) 32
     quantiles crashed on 1.2% of the test roads on average over twenty sessions (dqn.seed S and
     S + 10) against 1.9%, fewer in 15 of the 20 pairs (a mean difference of -0.67 points, standard
-    error 0.26), at 1.4 times the training time (55 s against 39 s a session, two side by side;
-    docs/paper_run.md). Not a default: the paper run's time would pass its 3 minutes on the machine's
-    slower days, and its figures would be re-measured."""
+    error 0.26), at 1.4 times the training time (53 s against 36 s a session, two side by side);
+    8 quantiles 1.3% (13 of 20 pairs fewer, -0.59 points, standard error 0.19) at 1.1 times the
+    time (docs/paper_run.md). Not a default: the paper's network gives one value per action, and the
+    paper run's figures would be re-measured with it."""
     n_step: int = 5
     """Steps of reward summed before the target bootstraps (1: plain DQN; n: sum_{k<n} gamma^k r_{t+k}
     + gamma^n V(s_{t+n}), cut at the episode's end), so a collision's cost reaches n steps back per
