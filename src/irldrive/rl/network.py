@@ -94,8 +94,7 @@ class QNetwork(eqx.Module):
         """The return quantiles of a QR-DQN network: (..., n_sensors) int -> (..., n_actions, quantiles)
         float32, at the levels (2i + 1) / (2 quantiles), i = 0 .. quantiles - 1 (`quantile_levels`)."""
         assert self.quantiles > 0, "an expected-value network has no quantiles"
-        out = self._outputs_from_bins(bins)
-        return out.reshape(*out.shape[:-1], self.n_actions, self.quantiles)
+        return self._per_action(self._outputs_from_bins(bins))
 
     def _outputs_from_bins(self, bins: jax.Array) -> jax.Array:
         """The output layer's units for the one-hot features of `bins`."""
@@ -107,7 +106,11 @@ class QNetwork(eqx.Module):
         """One value per action from the output units: themselves, or the mean of each action's quantiles."""
         if self.quantiles == 0:
             return out
-        return out.reshape(*out.shape[:-1], self.n_actions, self.quantiles).mean(axis=-1)
+        return self._per_action(out).mean(axis=-1)
+
+    def _per_action(self, out: jax.Array) -> jax.Array:
+        """(..., n_actions * quantiles) output units -> (..., n_actions, quantiles) (action-major)."""
+        return out.reshape(*out.shape[:-1], self.n_actions, self.quantiles)
 
     def _above_first(self, h: jax.Array) -> jax.Array:
         """ReLU of the first layer's output, then the layers above it."""
