@@ -63,7 +63,7 @@ def run_seed(out: Path, config_path: Path | None, overrides: list[str]) -> dict[
     from irldrive.irl.loop import run_irl
 
     resume = (out / "config.toml").exists()
-    config = prepare_run_dir(out, config_path, overrides, resume=resume)
+    config = prepare_run_dir(out, config_path, overrides, resume=resume, command="paper_seeds")
     demos = out / DEMOS_FILE
     if not demos.exists():
         scripted_demonstrations(

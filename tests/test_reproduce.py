@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 
 from irldrive.cli import main
+from irldrive.cpu_threads import xla_threads
 from irldrive.data.trajectories import Trajectories
 from irldrive.experiment import ExperimentConfig, load_experiment
+from irldrive.platform_record import read_platforms
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -79,6 +81,10 @@ def test_reproduce_quick_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert np.asarray(ev["table1_gaps"]).shape == (8, 7)
     report = (out / "report.md").read_text()
     assert "Table 1" in report and "figures/scenarios.png" in report
+    # where it computed: one line per start or resume, and the report's sentence
+    (platform,) = read_platforms(out)
+    assert platform["command"] == "reproduce" and platform["xla_threads"] == xla_threads()
+    assert f"Computed on {platform['processor']} " in report
     # it names the final agent's settings where they differ from irldrive train's (--quick: the IRL step's)
     assert "`irldrive train`'s DQN with " in report and "gradient_steps = 4" in report
     # The final agent: a DQN trained on the final weights, evaluated with the loop's policy beside it.
@@ -113,6 +119,7 @@ def test_reproduce_quick_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     # Running it again continues the finished run: no new training, same numbers.
     assert main(["reproduce", "--quick", "--out", str(out), "--no-progress"]) == 0
     assert json.loads((out / "evaluation.json").read_text())["agent"] == ev["agent"]
+    assert read_platforms(out) == [platform, platform]
     # A different configuration is refused rather than mixed into the run.
     assert main(["reproduce", "--quick", "--out", str(out), "--set", "irl.iterations=3"]) == 2
     assert "differs" in capsys.readouterr().err

@@ -8,6 +8,7 @@ from pathlib import Path
 from irldrive.config import read_toml, write_toml
 from irldrive.errors import UserError
 from irldrive.experiment import ExperimentConfig, experiment_to_dict, load_experiment
+from irldrive.platform_record import record_platform
 
 
 def add_config_arguments(p: argparse.ArgumentParser) -> None:
@@ -25,10 +26,11 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def prepare_run_dir(
-    out: Path, config_path: Path | None, overrides: list[str], *, resume: bool
+    out: Path, config_path: Path | None, overrides: list[str], *, resume: bool, command: str
 ) -> ExperimentConfig:
     """Resolve the config and write out/config.toml; on --resume the run's own config is used and a
-    different --config/--set is refused rather than silently mixed in."""
+    different --config/--set is refused rather than silently mixed in. Either way `command` (the
+    irldrive command, e.g. "reproduce") and this machine go into out/platform.jsonl."""
     stored = out / "config.toml"
     if resume:
         if not stored.exists():
@@ -38,9 +40,10 @@ def prepare_run_dir(
             asked = load_experiment(config_path, overrides)
             if asked != config:
                 raise UserError(f"--resume: the given config differs from the run's own {stored}")
-        return config
-    config = load_experiment(config_path, overrides)
-    if stored.exists() and read_toml(stored) != experiment_to_dict(config):
-        raise UserError(f"{out} already holds a run with another config; use --resume or another --out")
-    write_toml(stored, experiment_to_dict(config))
+    else:
+        config = load_experiment(config_path, overrides)
+        if stored.exists() and read_toml(stored) != experiment_to_dict(config):
+            raise UserError(f"{out} already holds a run with another config; use --resume or another --out")
+        write_toml(stored, experiment_to_dict(config))
+    record_platform(out, command)
     return config

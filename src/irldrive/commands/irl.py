@@ -30,7 +30,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 
 def run(args: argparse.Namespace) -> int:
-    config = prepare_run_dir(args.out, args.config, args.set, resume=args.resume)
+    config = prepare_run_dir(args.out, args.config, args.set, resume=args.resume, command="irl")
     mu_e = expert_feature_expectations(args.demos, config)
     warm_up = start_warm_up(config)  # compiles the final agent's programs meanwhile, on another core
     # trains the final agent beside the last RL step, on the warm-up's core

@@ -80,7 +80,7 @@ def reproduce(
 ) -> tuple[ExperimentConfig, Path]:
     """Run every stage into `out`; returns the config and the report's path."""
     resume = (out / "config.toml").exists()  # re-running continues the run (refusing another config)
-    config = prepare_run_dir(out, config_path, overrides, resume=resume)
+    config = prepare_run_dir(out, config_path, overrides, resume=resume, command="reproduce")
     warm_up = start_warm_up(config)  # compiles the later stages' programs meanwhile, on another core
     try:
         ahead = FinalAgentAhead(config, out, on_start=lambda: make_room(warm_up))

@@ -5,7 +5,8 @@ irldrive train --weights W.npy --out runs/x
 irldrive train --resume --out runs/x          # continue a killed run exactly where it stopped
 
 Writes runs/x/config.toml (the resolved [dqn] and [sim] sections), weights.npy, metrics.jsonl,
-checkpoints/latest.npz, q_network.npz, figures/learning_curve.png and evaluation.json.
+checkpoints/latest.npz, q_network.npz, figures/learning_curve.png, evaluation.json and platform.jsonl
+(the machine, one line per start or resume: `irldrive.platform_record`).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from irldrive.config import apply_overrides, from_dict, read_toml, to_dict, writ
 from irldrive.errors import UserError
 from irldrive.eval.figures import COLLISIONS_FIGURE, write_collisions_figure
 from irldrive.io import atomic_save_npy, atomic_write_text
+from irldrive.platform_record import record_platform
 from irldrive.rewards import handmade_weights, load_weights
 from irldrive.rl.config import DQNConfig
 from irldrive.sim.params import SimParams
@@ -137,6 +139,7 @@ def run(args: argparse.Namespace) -> int:
 
     # A run killed before its first checkpoint starts over (train() drops its partial metrics).
     resume = args.resume and (out / CHECKPOINT_DIR / CHECKPOINT_FILE).exists()
+    record_platform(out, "train")
     print(
         f"training on reward {source}: {config.session_iterations() * config.n_envs:,} env steps "
         f"({config.n_envs} roads{', every car slot filled' if config.dense_training_traffic else ''}), "

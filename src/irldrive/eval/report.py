@@ -20,6 +20,7 @@ from irldrive.experts.scripted import scripted_policy
 from irldrive.io import atomic_write_text
 from irldrive.irl.final_agent import final_rl_dir
 from irldrive.irl.loop import final_choice, iteration_dir, load_iteration_network
+from irldrive.platform_record import platform_summary, read_platforms
 from irldrive.render.drawing import new_figure, save_figure
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.monitor import METRICS_FILE, plot_learning_curve, read_metrics
@@ -358,6 +359,13 @@ def write_report(out: Path, *, drawn: dict[str, Path] | None = None) -> Path:
     )
     rel = {k: p.relative_to(run.out).as_posix() for k, p in figs.items()}
     final_line, final_curve = _final_agent_text(run, best, rel)
+    computed_on = platform_summary(read_platforms(run.out))
+    platform_line = (
+        ""
+        if computed_on is None
+        else f"{computed_on} The same config gives the same numbers, bit for bit, on the same processor "
+        "model, JAX and XLA cores; another processor model gives others (`irldrive.platform_record`).\n"
+    )
     driving = driving_table(a, ev.get("loop_agent"), e, lane_tolerance=config.eval.lane_tolerance)
     collisions = (
         "\n## The last 10 s before the first collisions with a car\n\n"
@@ -373,7 +381,7 @@ Projection-based IRL with a DQN (Sharifzadeh et al. 2016, Algorithm 1), method `
 {config.demos.episodes} scripted demonstrations. The loop's final policy: `{config.irl.final_policy}` ->
 {", ".join(f"iteration {k} ({v:.2f})" for k, v in choice.items())}. IRL wall time {total_seconds:.0f} s.
 {final_line}
-
+{platform_line}
 ## Where this run differs from the paper
 
 {chr(10).join(f"- {d}" for d in differ) if differ else "- Nowhere measured: 0% collisions, every Table 1 gap at most the paper's largest, and the weight patterns of its Figure 2."}
