@@ -1,7 +1,7 @@
 """How a DQN setting fares over training seeds: one `irldrive train` per seed, the collision-free share
 of its greedy policy on the same seeded evaluation roads, and the spread.
 
-    python benchmarks/dqn_seeds.py [--seeds 0-9] [--set dqn.batch_size=256 ...] [--weights W.npy] [--json]
+    python benchmarks/dqn_seeds.py [--seeds 0-9] [--set dqn.batch_size=256 ...] [--weights W.npy] [--json] [--jobs 2]
 
 One training run is a draw: on the hand-made reward at the defaults the collision-free share of
 1,000 episodes moves by several points from one `dqn.seed` to the next, more than most settings
@@ -9,8 +9,8 @@ change it. So a setting is judged here by the mean and spread over seeds, and by
 a target share (`--target`, 99% by default, issue 4's bar), never by one run. Every seed trains
 `irldrive.rl.train` (as the `irldrive train` command, without its files) and evaluates on the roads of
 `--eval-seed` (the command's default, 12345), so the figures match `irldrive train --set dqn.seed=S
---eval-episodes N`. Seeds run one after another in this process (one compilation); run two
-processes over disjoint `--seeds` on two cores.
+--eval-episodes N`. Seeds run one after another in this process (one compilation); `--jobs 2`
+runs two processes side by side, one per core, on every other seed (`seed_jobs.py`).
 """
 
 from __future__ import annotations
@@ -19,14 +19,18 @@ import argparse
 import dataclasses
 import json
 import statistics
+import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from irldrive.commands.train import resolve_configs
 from irldrive.config import apply_overrides
 from irldrive.cpu_threads import limit_xla_threads
 from irldrive.errors import UserError
+from irldrive.jaxcache import enable_compilation_cache
 from irldrive.rewards import handmade_weights, load_weights
+from seed_jobs import pin_to_job_core, run_jobs
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -51,8 +55,13 @@ def main() -> None:
     ap.add_argument("--eval-seed", type=int, default=12345)
     ap.add_argument("--target", type=float, default=0.99, help="collision-free share a seed should reach")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    ap.add_argument("--jobs", type=int, default=1, help="processes side by side, one per core (default 1)")
     args = ap.parse_args()
+    pin_to_job_core()  # a job of --jobs: its own core
+    if args.jobs < 1:
+        raise SystemExit(f"--jobs: expected a positive integer, got {args.jobs}")
     limit_xla_threads(1)  # as the irldrive command
+    enable_compilation_cache()  # ... and its compiled programs (irldrive.jaxcache)
     try:
         _study(args)
     except UserError as e:  # a bad --set or --weights: one line, as the irldrive command
@@ -67,6 +76,14 @@ def _study(args: argparse.Namespace) -> None:
     data = apply_overrides({}, list(args.overrides))
     config, params = resolve_configs(data, where="--set")
     weights = handmade_weights(params) if args.weights is None else load_weights(args.weights, params)
+    if args.jobs > 1:
+        argv = ["--eval-episodes", str(args.eval_episodes), "--eval-seed", str(args.eval_seed)]
+        argv += [*(["--weights", str(args.weights)] if args.weights else []), "--target", str(args.target)]
+        for setting in args.overrides:
+            argv += ["--set", setting]
+        parts = run_jobs(Path(__file__), argv, seeds, args.jobs)
+        _summarise(args, sorted((row for part in parts for row in part["seeds"]), key=lambda r: r["seed"]))
+        return
     rows = []
     for seed in seeds:
         t = time.perf_counter()
@@ -84,14 +101,20 @@ def _study(args: argparse.Namespace) -> None:
                 "seconds": time.perf_counter() - t,
             }
         )
-        if not args.json:
-            r = rows[-1]
-            print(
-                f"seed {seed}: {100 * r['collision_free']:.1f}% collision-free ({r['collisions']} crashes: "
-                f"{r['car_ahead']} ahead, {r['car_beside']} beside, {r['wall']} wall), "
-                f"{100 * r['lane_keeping']:.1f}% of the time within 0.5 m of a lane centre, in {r['seconds']:.0f} s",
-                flush=True,
-            )
+        r = rows[-1]  # the seed's line: on stdout, or on stderr beside --json's summary
+        print(
+            f"seed {seed}: {100 * r['collision_free']:.1f}% collision-free ({r['collisions']} crashes: "
+            f"{r['car_ahead']} ahead, {r['car_beside']} beside, {r['wall']} wall), "
+            f"{100 * r['lane_keeping']:.1f}% of the time within 0.5 m of a lane centre, in {r['seconds']:.0f} s",
+            file=sys.stderr if args.json else sys.stdout,
+            flush=True,
+        )
+    _summarise(args, rows)
+
+
+def _summarise(args: argparse.Namespace, rows: list[dict[str, Any]]) -> None:
+    """Print the study's summary line, or with --json every figure as one JSON object."""
+    seeds = [r["seed"] for r in rows]
     shares = [r["collision_free"] for r in rows]
     summary = {
         "overrides": list(args.overrides),

@@ -3,7 +3,7 @@ report) per seed, the final agent's collisions and largest Table 1 gap on the he
 the spread.
 
     python benchmarks/paper_seeds.py [--seeds 0-4] [--config C.toml] [--set irl.iterations=10 ...]
-                                     [--out DIR] [--json]
+                                     [--out DIR] [--json] [--jobs 2]
 
 One paper run is a draw: at the defaults the final agent's collision rate on the 200 held-out
 scenarios moves between about 2% and 6% from one seed to the next (seeds 0-4: 4.5%, 2.0%, 3.0%,
@@ -13,8 +13,8 @@ final.dqn.seed=S` for each S of `--seeds`), by the mean collision rate, how many
 and how many match the expert's feature expectations within the paper's largest Table 1 gap (0.209).
 Each seed's run directory is `--out`/s<S> (a temporary folder without `--out`), so its figures and
 report can be made afterwards with `irldrive report`; a directory left by a killed study continues.
-Seeds run one after another in this process (one compilation); run two processes over disjoint
-`--seeds` on two cores.
+Seeds run one after another in this process (one compilation); `--jobs 2` runs two processes side
+by side, one per core, on every other seed (`seed_jobs.py`), with the same figures seed for seed.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -30,6 +31,8 @@ from typing import Any
 from dqn_seeds import parse_seeds  # the sibling script's --seeds grammar (its folder is on sys.path)
 from irldrive.cpu_threads import limit_xla_threads
 from irldrive.errors import UserError
+from irldrive.jaxcache import enable_compilation_cache
+from seed_jobs import pin_to_job_core, run_jobs
 
 
 def main() -> None:
@@ -39,8 +42,13 @@ def main() -> None:
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     ap.add_argument("--out", type=Path, default=None, help="keep each seed's run in OUT/s<S>")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    ap.add_argument("--jobs", type=int, default=1, help="processes side by side, one per core (default 1)")
     args = ap.parse_args()
+    pin_to_job_core()  # a job of --jobs: its own core
+    if args.jobs < 1:
+        raise SystemExit(f"--jobs: expected a positive integer, got {args.jobs}")
     limit_xla_threads(1)  # as the irldrive command
+    enable_compilation_cache()  # ... and its compiled programs (irldrive.jaxcache)
     try:
         if args.out is None:
             with tempfile.TemporaryDirectory() as tmp:
@@ -77,8 +85,27 @@ def run_seed(out: Path, config_path: Path | None, overrides: list[str]) -> dict[
 
 
 def _study(args: argparse.Namespace, root: Path) -> None:
-    rows = []
-    for seed in parse_seeds(args.seeds):
+    seeds = parse_seeds(args.seeds)
+    if args.jobs > 1:
+        argv = ["--out", str(root), *(["--config", str(args.config)] if args.config else [])]
+        for setting in args.overrides:
+            argv += ["--set", setting]
+        parts = run_jobs(Path(__file__), argv, seeds, args.jobs)
+        rows = sorted((row for part in parts for row in part["seeds"]), key=lambda r: r["seed"])
+        _summarise(args, rows, episodes=parts[0]["episodes"], paper_gap=parts[0]["paper_max_table1_gap"])
+        return
+    rows, ev = _run_seeds(args, root, seeds)
+    _summarise(args, rows, episodes=ev["episodes"], paper_gap=ev["paper_max_table1_gap"])
+
+
+def _run_seeds(
+    args: argparse.Namespace, root: Path, seeds: list[int]
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Each seed's run in this process, its line printed as it ends (to stderr under --json);
+    returns the rows and the last seed's evaluation."""
+    rows: list[dict[str, Any]] = []
+    ev: dict[str, Any] = {}
+    for seed in seeds:
         t = time.perf_counter()
         overrides = [*args.overrides, f"dqn.seed={seed}", f"irl.seed={seed}", f"final.dqn.seed={seed}"]
         ev = run_seed(root / f"s{seed}", args.config, overrides)
@@ -106,38 +133,45 @@ def _study(args: argparse.Namespace, root: Path) -> None:
                 "value_over_expert_stderr": agent.get("value_gap_to_expert_stderr"),
             }
         )
-        if not args.json:
-            r, k = rows[-1], agent["collisions_by_kind"]
-            print(
-                f"seed {seed}: collisions {100 * r['collision_rate']:.1f}% ({k['wall']} wall, "
-                f"{k['car_ahead']} ahead, {k['car_beside']} beside), largest Table 1 gap "
-                f"{r['max_table1_gap']:.3f}, t = {r['t_final']:.3f}, right lane "
-                f"{100 * r['time_per_lane'][0]:.0f}% of the time, in {r['seconds']:.0f} s"
+        # the seed's line: on stdout, or on stderr beside --json's summary
+        r, k = rows[-1], agent["collisions_by_kind"]
+        print(
+            f"seed {seed}: collisions {100 * r['collision_rate']:.1f}% ({k['wall']} wall, "
+            f"{k['car_ahead']} ahead, {k['car_beside']} beside), largest Table 1 gap "
+            f"{r['max_table1_gap']:.3f}, t = {r['t_final']:.3f}, right lane "
+            f"{100 * r['time_per_lane'][0]:.0f}% of the time, in {r['seconds']:.0f} s"
+            + (
+                ""
+                if r["value_over_expert"] is None
+                else f"; its value by its own reward {r['value_over_expert']:+.3f} against the expert's"
                 + (
                     ""
-                    if r["value_over_expert"] is None
-                    else f"; its value by its own reward {r['value_over_expert']:+.3f} against the expert's"
-                    + (
-                        ""
-                        if r["value_over_expert_stderr"] is None
-                        else f" (standard error {r['value_over_expert_stderr']:.3f})"
-                    )
+                    if r["value_over_expert_stderr"] is None
+                    else f" (standard error {r['value_over_expert_stderr']:.3f})"
                 )
-                + (
-                    ""
-                    if loop is None
-                    else f"; the loop's own policy: collisions {100 * loop['collision_rate']:.1f}%, "
-                    f"largest gap {loop['max_table1_gap']:.3f}"
-                ),
-                flush=True,
             )
+            + (
+                ""
+                if loop is None
+                else f"; the loop's own policy: collisions {100 * loop['collision_rate']:.1f}%, "
+                f"largest gap {loop['max_table1_gap']:.3f}"
+            ),
+            file=sys.stderr if args.json else sys.stdout,
+            flush=True,
+        )
+    return rows, ev
+
+
+def _summarise(
+    args: argparse.Namespace, rows: list[dict[str, Any]], *, episodes: int, paper_gap: float
+) -> None:
+    """Print the study's summary line, or with --json every figure as one JSON object."""
     rates = [r["collision_rate"] for r in rows]
     gaps = [r["max_table1_gap"] for r in rows]
-    paper_gap = ev["paper_max_table1_gap"]
     summary = {
         "config": None if args.config is None else str(args.config),
         "overrides": list(args.overrides),
-        "episodes": ev["episodes"],
+        "episodes": episodes,
         "seeds": rows,
         "mean_collision_rate": statistics.mean(rates),
         "sd_collision_rate": statistics.stdev(rates) if len(rates) > 1 else 0.0,

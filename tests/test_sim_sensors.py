@@ -56,12 +56,28 @@ def reference_readings(state: SimState) -> tuple[list[float], float]:
     return readings, graze
 
 
+def wall_tolerance(state: SimState) -> np.ndarray:
+    """(n_sensors,) tolerance of each reading: 1e-4 m, more for a ray that meets a wall within range at
+    a shallow angle theta. Its reading d = (distance to the wall) / sin(theta) moves by d cot(theta)
+    per radian of theta, and the simulator forms theta = heading + sensor angle in float32 (rounded
+    by up to about 2e-7 rad), so a ray 0.5 degrees off a wall can read 1e-4 m or more off the
+    float64 reference (seen at 37.8 m); allow 5e-7 d cot(theta) beside the 1e-4."""
+    oy, heading = float(state.ego_y), float(state.ego_heading)
+    tol = []
+    for a in P.sensor_angles:
+        sin, cos = math.sin(heading + a), math.cos(heading + a)
+        to_wall = (P.road_width - oy) if sin > 0 else oy
+        d = to_wall / abs(sin) if sin != 0 else math.inf
+        tol.append(1e-4 + (5e-7 * d * abs(cos / sin) if d <= P.sensor_range else 0.0))
+    return np.asarray(tol)
+
+
 @given(road_states())
 def test_readings_match_reference_geometry(state: SimState) -> None:
     expected, graze = reference_readings(state)
     assume(graze > 1e-3)  # a ray through a corner is hit or miss by rounding
     got = np.asarray(_distances(state, P), np.float64)
-    np.testing.assert_allclose(got, expected, atol=1e-4, rtol=0)
+    assert np.all(np.abs(got - np.asarray(expected)) <= wall_tolerance(state)), (got, expected)
 
 
 TYPED = SimParams(
@@ -89,7 +105,8 @@ def test_sensors_blind_to_walls_or_cars_match_reference_geometry(state: SimState
     ]
     walls = [ray_distance(ox, oy, heading + a, P.road_width, [], P.sensor_range) for a in P.sensor_angles]
     got = np.asarray(_distances(state, TYPED), np.float64)
-    np.testing.assert_allclose(got, cars + walls, atol=1e-4, rtol=0)
+    tol = wall_tolerance(state)
+    assert np.all(np.abs(got - np.asarray(cars + walls)) <= np.concatenate([tol, tol])), (got, cars + walls)
     both = np.asarray(_distances(state, P), np.float64)
     np.testing.assert_allclose(both, np.minimum(got[:13], got[13:]), atol=1e-4, rtol=0)
 

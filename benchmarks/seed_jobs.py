@@ -1,0 +1,51 @@
+"""Spread a seed study over processes, one per core: the `--jobs N` of dqn_seeds.py and paper_seeds.py.
+
+Each process runs the same script on every N-th seed (`--seeds` of its share, `--json`), pinned to one
+core of this process's affinity mask (as `taskset -c k` would), so N jobs on N cores take about 1/N
+of the time of one and give the same figures seed for seed (XLA runs on one core either way). Their
+per-seed lines (stderr) pass through as they come; their JSON summaries come back to the caller.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def seed_shares(seeds: list[int], jobs: int) -> list[list[int]]:
+    """The seeds of each job, round-robin (so jobs of seeds of similar cost finish together); no empty share."""
+    return [share for share in (seeds[k::jobs] for k in range(jobs)) if share]
+
+
+JOB_CORE_VAR = "IRLDRIVE_SEED_JOB_CORE"
+"""The core a job runs on, set by `run_jobs` for the job and read by `pin_to_job_core` in it."""
+
+
+def pin_to_job_core() -> None:
+    """In a job of `run_jobs`: keep this process to its core (call before JAX starts); else nothing.
+    (The job pins itself, rather than the parent between fork and exec, which JAX's threads forbid.)"""
+    core = os.environ.get(JOB_CORE_VAR)
+    if core is not None and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {int(core)})
+
+
+def run_jobs(script: Path, argv: list[str], seeds: list[int], jobs: int) -> list[dict[str, Any]]:
+    """Run `python script *argv --seeds <share> --json` for each share of `seeds` over `jobs`
+    processes side by side; returns their JSON summaries in the order of the shares. A job that fails
+    ends the study (SystemExit with its exit status) once the others have finished."""
+    cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_setaffinity") else []
+    procs = []
+    for k, share in enumerate(seed_shares(seeds, jobs)):
+        core = cores[k % len(cores)] if cores else None
+        cmd = [sys.executable, str(script), *argv, "--seeds", ",".join(map(str, share)), "--json"]
+        env = {**os.environ, **({} if core is None else {JOB_CORE_VAR: str(core)})}
+        procs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env))
+    outputs = [p.communicate()[0] for p in procs]
+    for p in procs:
+        if p.returncode != 0:
+            raise SystemExit(p.returncode)
+    return [json.loads(out) for out in outputs]
