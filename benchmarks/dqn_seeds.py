@@ -30,7 +30,7 @@ from irldrive.cpu_threads import limit_xla_threads
 from irldrive.errors import UserError
 from irldrive.jaxcache import enable_compilation_cache
 from irldrive.rewards import handmade_weights, load_weights
-from seed_jobs import pin_to_job_core, run_jobs
+from seed_jobs import job_argv, pin_to_job_core, run_jobs
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -44,7 +44,8 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
+    """The script's options (`seed_jobs.job_argv` spells them again for each job)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", default="0-4", help="training seeds (dqn.seed), e.g. 0-9 or 1,3,7")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE")
@@ -56,7 +57,11 @@ def main() -> None:
     ap.add_argument("--target", type=float, default=0.99, help="collision-free share a seed should reach")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     ap.add_argument("--jobs", type=int, default=1, help="processes side by side, one per core (default 1)")
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = build_parser().parse_args()
     pin_to_job_core()  # a job of --jobs: its own core
     if args.jobs < 1:
         raise SystemExit(f"--jobs: expected a positive integer, got {args.jobs}")
@@ -77,11 +82,7 @@ def _study(args: argparse.Namespace) -> None:
     config, params = resolve_configs(data, where="--set")
     weights = handmade_weights(params) if args.weights is None else load_weights(args.weights, params)
     if args.jobs > 1:
-        argv = ["--eval-episodes", str(args.eval_episodes), "--eval-seed", str(args.eval_seed)]
-        argv += [*(["--weights", str(args.weights)] if args.weights else []), "--target", str(args.target)]
-        for setting in args.overrides:
-            argv += ["--set", setting]
-        parts = run_jobs(Path(__file__), argv, seeds, args.jobs)
+        parts = run_jobs(Path(__file__), job_argv(build_parser(), args), seeds, args.jobs)
         _summarise(args, sorted((row for part in parts for row in part["seeds"]), key=lambda r: r["seed"]))
         return
     rows = []

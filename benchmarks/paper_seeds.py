@@ -32,10 +32,11 @@ from dqn_seeds import parse_seeds  # the sibling script's --seeds grammar (its f
 from irldrive.cpu_threads import limit_xla_threads
 from irldrive.errors import UserError
 from irldrive.jaxcache import enable_compilation_cache
-from seed_jobs import pin_to_job_core, run_jobs
+from seed_jobs import job_argv, pin_to_job_core, run_jobs
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
+    """The script's options (`seed_jobs.job_argv` spells them again for each job)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", default="0-4", help="seeds S (dqn.seed = irl.seed = S), e.g. 0-4 or 1,3")
     ap.add_argument("--config", type=Path, default=None, help="experiment config (default: the paper's)")
@@ -43,7 +44,11 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None, help="keep each seed's run in OUT/s<S>")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     ap.add_argument("--jobs", type=int, default=1, help="processes side by side, one per core (default 1)")
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> None:
+    args = build_parser().parse_args()
     pin_to_job_core()  # a job of --jobs: its own core
     if args.jobs < 1:
         raise SystemExit(f"--jobs: expected a positive integer, got {args.jobs}")
@@ -87,9 +92,7 @@ def run_seed(out: Path, config_path: Path | None, overrides: list[str]) -> dict[
 def _study(args: argparse.Namespace, root: Path) -> None:
     seeds = parse_seeds(args.seeds)
     if args.jobs > 1:
-        argv = ["--out", str(root), *(["--config", str(args.config)] if args.config else [])]
-        for setting in args.overrides:
-            argv += ["--set", setting]
+        argv = job_argv(build_parser(), argparse.Namespace(**{**vars(args), "out": root}))
         parts = run_jobs(Path(__file__), argv, seeds, args.jobs)
         rows = sorted((row for part in parts for row in part["seeds"]), key=lambda r: r["seed"])
         _summarise(args, rows, episodes=parts[0]["episodes"], paper_gap=parts[0]["paper_max_table1_gap"])

@@ -8,6 +8,7 @@ per-seed lines (stderr) pass through as they come; their JSON summaries come bac
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import subprocess
@@ -31,6 +32,27 @@ def pin_to_job_core() -> None:
     core = os.environ.get(JOB_CORE_VAR)
     if core is not None and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {int(core)})
+
+
+def job_argv(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[str]:
+    """The command line that gives a job `args` again, but for --seeds, --json and --jobs (which
+    `run_jobs` sets): every option whose value is not its default, as `parser` spells it."""
+    argv: list[str] = []
+    for action in parser._actions:  # argparse keeps no public list of its options
+        if not action.option_strings or action.dest in ("help", "seeds", "json", "jobs"):
+            continue
+        value = getattr(args, action.dest)
+        if value == action.default:
+            continue
+        flag = action.option_strings[0]
+        if isinstance(action, argparse._AppendAction):
+            for item in value:
+                argv += [flag, str(item)]
+        elif isinstance(action, argparse._StoreTrueAction):
+            argv.append(flag)
+        else:
+            argv += [flag, str(value)]
+    return argv
 
 
 def run_jobs(script: Path, argv: list[str], seeds: list[int], jobs: int) -> list[dict[str, Any]]:

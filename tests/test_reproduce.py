@@ -126,6 +126,7 @@ def test_reproduce_quick_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     # More held-out scenarios on request (the first 16 are the same roads), and a bad count is one line.
     assert main(["evaluate", str(out), "--episodes", "40"]) == 0
     assert json.loads((out / "evaluation.json").read_text())["episodes"] == 40
+    assert [line["command"] for line in read_platforms(out)] == ["reproduce", "reproduce", "evaluate"]
     table = capsys.readouterr().out
     assert "40 held-out scenarios" in table and "cars struck ahead / beside" in table
     assert main(["evaluate", str(out), "--episodes", "0"]) == 2

@@ -6,7 +6,7 @@ differently in their last bits, and a DQN's training turns that into other netwo
 Xeon with AVX-512 the paper run's final agent collided in 1.0% of the held-out scenarios, on the
 project's AMD EPYC in 2.0%; docs/paper_run.md, "The paper run on another processor"). So every
 command that computes into a run directory (`irldrive irl`, `reproduce` and `train`, fresh or
-resumed) appends one line to `<run>/platform.jsonl`, and `irldrive report` says where the run was
+resumed, and `evaluate`) appends one line to `<run>/platform.jsonl`, and `irldrive report` says where the run was
 computed and whether it was computed on more than one platform.
 
 No time or host name goes into the line: two runs on one machine leave byte-identical files.

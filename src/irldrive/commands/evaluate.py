@@ -12,6 +12,7 @@ from rich.console import Console
 from rich.table import Table
 
 from irldrive.eval.evaluate import EVALUATION_FILE, evaluate_run
+from irldrive.platform_record import record_platform
 from irldrive.sim.collision_sight import LOST_SECONDS
 
 
@@ -43,6 +44,7 @@ def _struck_speed_cell(r: dict[str, Any]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     ev = evaluate_run(args.run_dir, episodes=args.episodes)
+    record_platform(args.run_dir, "evaluate")  # greedy rollouts, too, are computed on this machine
     columns = {"agent": ev["agent"]}
     if ev["loop_agent"] is not None:  # final.retrain: the loop's own final policy beside the agent
         columns["the loop's policy"] = ev["loop_agent"]
