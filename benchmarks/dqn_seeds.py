@@ -26,11 +26,9 @@ from typing import Any
 
 from irldrive.commands.train import resolve_configs
 from irldrive.config import apply_overrides
-from irldrive.cpu_threads import limit_xla_threads
 from irldrive.errors import UserError
-from irldrive.jaxcache import enable_compilation_cache
 from irldrive.rewards import handmade_weights, load_weights
-from seed_jobs import job_argv, pin_to_job_core, run_jobs
+from seed_jobs import add_study_options, job_argv, run_jobs, start_study
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -55,18 +53,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--eval-episodes", type=int, default=1000)
     ap.add_argument("--eval-seed", type=int, default=12345)
     ap.add_argument("--target", type=float, default=0.99, help="collision-free share a seed should reach")
-    ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
-    ap.add_argument("--jobs", type=int, default=1, help="processes side by side, one per core (default 1)")
+    add_study_options(ap)
     return ap
 
 
 def main() -> None:
     args = build_parser().parse_args()
-    pin_to_job_core()  # a job of --jobs: its own core
-    if args.jobs < 1:
-        raise SystemExit(f"--jobs: expected a positive integer, got {args.jobs}")
-    limit_xla_threads(1)  # as the irldrive command
-    enable_compilation_cache()  # ... and its compiled programs (irldrive.jaxcache)
+    start_study(args)  # as the irldrive command: XLA on one core, the compilation cache
     try:
         _study(args)
     except UserError as e:  # a bad --set or --weights: one line, as the irldrive command

@@ -29,10 +29,8 @@ from pathlib import Path
 from typing import Any
 
 from dqn_seeds import parse_seeds  # the sibling script's --seeds grammar (its folder is on sys.path)
-from irldrive.cpu_threads import limit_xla_threads
 from irldrive.errors import UserError
-from irldrive.jaxcache import enable_compilation_cache
-from seed_jobs import job_argv, pin_to_job_core, run_jobs
+from seed_jobs import add_study_options, job_argv, run_jobs, start_study
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -42,18 +40,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--config", type=Path, default=None, help="experiment config (default: the paper's)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     ap.add_argument("--out", type=Path, default=None, help="keep each seed's run in OUT/s<S>")
-    ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
-    ap.add_argument("--jobs", type=int, default=1, help="processes side by side, one per core (default 1)")
+    add_study_options(ap)
     return ap
 
 
 def main() -> None:
     args = build_parser().parse_args()
-    pin_to_job_core()  # a job of --jobs: its own core
-    if args.jobs < 1:
-        raise SystemExit(f"--jobs: expected a positive integer, got {args.jobs}")
-    limit_xla_threads(1)  # as the irldrive command
-    enable_compilation_cache()  # ... and its compiled programs (irldrive.jaxcache)
+    start_study(args)  # as the irldrive command: XLA on one core, the compilation cache
     try:
         if args.out is None:
             with tempfile.TemporaryDirectory() as tmp:

@@ -16,6 +16,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from irldrive.cpu_threads import limit_xla_threads
+from irldrive.jaxcache import enable_compilation_cache
+
 
 def seed_shares(seeds: list[int], jobs: int) -> list[list[int]]:
     """The seeds of each job, round-robin (so jobs of seeds of similar cost finish together); no empty share."""
@@ -24,6 +27,22 @@ def seed_shares(seeds: list[int], jobs: int) -> list[list[int]]:
 
 JOB_CORE_VAR = "IRLDRIVE_SEED_JOB_CORE"
 """The core a job runs on, set by `run_jobs` for the job and read by `pin_to_job_core` in it."""
+
+
+def add_study_options(ap: argparse.ArgumentParser) -> None:
+    """--json and --jobs, the options every seed study shares."""
+    ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    ap.add_argument("--jobs", type=int, default=1, help="processes side by side, one per core (default 1)")
+
+
+def start_study(args: argparse.Namespace) -> None:
+    """Set this process up as the irldrive command is (XLA on one core, its compilation cache), on
+    its job's core in a job of --jobs; a --jobs below 1 is a one-line error. Before JAX starts."""
+    pin_to_job_core()
+    if args.jobs < 1:
+        raise SystemExit(f"--jobs: expected a positive integer, got {args.jobs}")
+    limit_xla_threads(1)
+    enable_compilation_cache()
 
 
 def pin_to_job_core() -> None:
