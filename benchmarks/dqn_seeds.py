@@ -28,7 +28,7 @@ from irldrive.commands.train import resolve_configs
 from irldrive.config import apply_overrides
 from irldrive.errors import UserError
 from irldrive.rewards import handmade_weights, load_weights
-from seed_jobs import add_study_options, job_argv, run_jobs, start_study
+from seed_jobs import add_study_options, job_argv, merged_rows, run_jobs, start_study
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -76,7 +76,7 @@ def _study(args: argparse.Namespace) -> None:
     weights = handmade_weights(params) if args.weights is None else load_weights(args.weights, params)
     if args.jobs > 1:
         parts = run_jobs(Path(__file__), job_argv(build_parser(), args), seeds, args.jobs)
-        _summarise(args, sorted((row for part in parts for row in part["seeds"]), key=lambda r: r["seed"]))
+        _summarise(args, merged_rows(parts))
         return
     rows = []
     for seed in seeds:

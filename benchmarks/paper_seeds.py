@@ -30,7 +30,7 @@ from typing import Any
 
 from dqn_seeds import parse_seeds  # the sibling script's --seeds grammar (its folder is on sys.path)
 from irldrive.errors import UserError
-from seed_jobs import add_study_options, job_argv, run_jobs, start_study
+from seed_jobs import add_study_options, job_argv, merged_rows, run_jobs, start_study
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -87,7 +87,7 @@ def _study(args: argparse.Namespace, root: Path) -> None:
     if args.jobs > 1:
         argv = job_argv(build_parser(), argparse.Namespace(**{**vars(args), "out": root}))
         parts = run_jobs(Path(__file__), argv, seeds, args.jobs)
-        rows = sorted((row for part in parts for row in part["seeds"]), key=lambda r: r["seed"])
+        rows = merged_rows(parts)
         _summarise(args, rows, episodes=parts[0]["episodes"], paper_gap=parts[0]["paper_max_table1_gap"])
         return
     rows, ev = _run_seeds(args, root, seeds)

@@ -90,3 +90,8 @@ def run_jobs(script: Path, argv: list[str], seeds: list[int], jobs: int) -> list
         if p.returncode != 0:
             raise SystemExit(p.returncode)
     return [json.loads(out) for out in outputs]
+
+
+def merged_rows(parts: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The per-seed rows ("seeds") of the jobs' summaries, in the order of their seeds."""
+    return sorted((row for part in parts for row in part["seeds"]), key=lambda r: r["seed"])

@@ -15,7 +15,7 @@ BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 sys.path.insert(0, str(BENCHMARKS))
 import dqn_seeds  # noqa: E402  (scripts of a folder, not a package)
 import paper_seeds  # noqa: E402
-from seed_jobs import JOB_CORE_VAR, job_argv, run_jobs, seed_shares  # noqa: E402
+from seed_jobs import JOB_CORE_VAR, job_argv, merged_rows, run_jobs, seed_shares  # noqa: E402
 
 
 def test_seeds_are_shared_round_robin_without_an_empty_job():
@@ -78,6 +78,7 @@ def test_each_job_runs_its_share_on_a_core_of_its_own(tmp_path):
     script.write_text(textwrap.dedent(STAND_IN.format(benchmarks=str(BENCHMARKS))))
     parts = run_jobs(script, ["--set", "dqn.gamma=0.9"], [0, 1, 2, 3, 4], 2)
     assert [[r["seed"] for r in p["seeds"]] for p in parts] == [[0, 2, 4], [1, 3]]
+    assert [r["seed"] for r in merged_rows(parts)] == [0, 1, 2, 3, 4]
     assert all(p["argv"][:2] == ["--set", "dqn.gamma=0.9"] and "--json" in p["argv"] for p in parts)
     if hasattr(os, "sched_getaffinity"):
         cores = [p["seeds"][0]["cores"] for p in parts]

@@ -32,42 +32,46 @@ _CPUINFO = Path("/proc/cpuinfo")
 _ISA_FLAGS = ("avx512f", "avx2", "avx", "sse4_2")  # the widest is what XLA's codegen targets
 
 
-def processor_name() -> str:
-    """The processor's model name (Linux: /proc/cpuinfo), else what `platform` knows of it."""
-    try:
-        for line in _CPUINFO.read_text(errors="replace").splitlines():
-            key, _, value = line.partition(":")
-            if key.strip() in ("model name", "Model", "Hardware") and value.strip():
-                return value.strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine() or "unknown"
-
-
-def vector_extensions() -> list[str]:
-    """Which of AVX-512, AVX2, AVX and SSE4.2 the processor reports (x86 Linux; else [])."""
+def _first_processor() -> dict[str, str]:
+    """The fields of the first processor in /proc/cpuinfo ({} where there is none: not Linux)."""
     try:
         text = _CPUINFO.read_text(errors="replace")
     except OSError:
-        return []
-    flags: set[str] = set()
+        return {}
+    fields: dict[str, str] = {}
     for line in text.splitlines():
+        if not line.strip():
+            break  # the blank line after the first processor's block
         key, _, value = line.partition(":")
-        if key.strip() == "flags":
-            flags.update(value.split())
-            break
+        fields.setdefault(key.strip(), value.strip())
+    return fields
+
+
+def processor_name(cpuinfo: dict[str, str] | None = None) -> str:
+    """The processor's model name (Linux: /proc/cpuinfo), else what `platform` knows of it."""
+    fields = _first_processor() if cpuinfo is None else cpuinfo
+    for key in ("model name", "Model", "Hardware"):
+        if fields.get(key):
+            return fields[key]
+    return platform.processor() or platform.machine() or "unknown"
+
+
+def vector_extensions(cpuinfo: dict[str, str] | None = None) -> list[str]:
+    """Which of AVX-512, AVX2, AVX and SSE4.2 the processor reports (x86 Linux; else [])."""
+    flags = set((_first_processor() if cpuinfo is None else cpuinfo).get("flags", "").split())
     return [f for f in _ISA_FLAGS if f in flags]
 
 
 def describe_platform(command: str) -> dict[str, Any]:
     """One line of platform.jsonl: the command and everything a run's numbers depend on besides its
     config and code."""
+    cpuinfo = _first_processor()  # read once for both fields
     return {
         "command": command,
-        "processor": processor_name(),
+        "processor": processor_name(cpuinfo),
         "machine": platform.machine(),
         "system": platform.system(),
-        "vector_extensions": vector_extensions(),
+        "vector_extensions": vector_extensions(cpuinfo),
         "python": platform.python_version(),
         "jax": jax.__version__,
         "jaxlib": jaxlib.__version__,
@@ -99,21 +103,17 @@ def read_platforms(run_dir: Path) -> list[dict[str, Any]]:
 
 def _essentials(entry: dict[str, Any]) -> tuple[Any, ...]:
     """What makes two platforms compute differently (the command aside)."""
-    return tuple(
-        json.dumps(entry.get(k), sort_keys=True)
-        for k in ("processor", "machine", "jax", "jaxlib", "xla_threads", "xla_flags")
-    )
+    return tuple(entry.get(k) for k in ("processor", "machine", "jax", "jaxlib", "xla_threads", "xla_flags"))
 
 
 def platform_summary(entries: list[dict[str, Any]]) -> str | None:
     """One sentence for the report: where the run computed; None without platform.jsonl."""
     if not entries:
         return None
-    distinct: list[dict[str, Any]] = []
+    distinct: dict[tuple[Any, ...], dict[str, Any]] = {}
     for entry in entries:
-        if all(_essentials(entry) != _essentials(d) for d in distinct):
-            distinct.append(entry)
-    described = "; ".join(_describe(d) for d in distinct)
+        distinct.setdefault(_essentials(entry), entry)
+    described = "; ".join(_describe(d) for d in distinct.values())
     if len(distinct) == 1:
         return f"Computed on {described}."
     return (
