@@ -163,6 +163,16 @@ def test_fixed_scenarios_are_as_described() -> None:
         fixed_scenario("nope", P)
 
 
+def test_a_fixed_scenarios_empty_slots_stay_empty() -> None:
+    """The empty road stays empty for a whole episode; in the one-car scenario only that car's slot
+    ever holds a car (until the agent leaves it behind, it is the scenario's car)."""
+    init = stack_states([fixed_scenario(n, P) for n in ("empty_road", "car_next_lane")])
+    b = rollout_episodes(straight_policy, jax.random.key(3), init, P)
+    active = np.asarray(b.car_active)
+    assert int(b.length[0]) == P.max_steps and not active[0].any()
+    assert not active[1, :, 1].any()
+
+
 @pytest.mark.parametrize(
     ("field", "value"),
     [

@@ -1,7 +1,8 @@
 """Initial situations: seeded random roads, and named fixed ones for reproducible evaluation.
 
 The named scenarios follow the four situations of the paper's Figure 3. Only the initial state is
-fixed; cars that are passed respawn at random afterwards, from the key given to `step`.
+fixed: a car the agent leaves behind respawns at random afterwards, from the key given to `step`, but
+a slot the scenario leaves empty stays empty (an empty road stays empty).
 """
 
 from __future__ import annotations
@@ -24,6 +25,9 @@ _FIXED: dict[str, tuple[int, tuple[tuple[int, float, float], ...]]] = {
     "empty_road": (0, ()),
 }
 
+EMPTY_SLOT_X = 1e6
+"""x (m) of a fixed scenario's empty car slot: ahead of every position an episode reaches."""
+
 SCENARIO_NAMES: tuple[str, ...] = tuple(_FIXED)
 """The named fixed scenarios, in the order figures draw them."""
 
@@ -45,7 +49,9 @@ def fixed_scenario(name: str, params: SimParams) -> SimState:
     if any(lane >= params.n_lanes for lane, _, _ in cars) or ego_lane >= params.n_lanes:
         raise ValueError(f"scenario {name!r} needs {max(c[0] for c in cars) + 1} lanes")
     n = params.max_cars
-    car_x = [-1e3] * n  # empty slots sit far behind and respawn on the first step
+    # Empty slots wait, inactive, far ahead: a slot respawns only once the agent has left it behind
+    # (`traffic.left_behind`), which no episode's few hundred metres reach.
+    car_x = [EMPTY_SLOT_X] * n
     car_lane = [0] * n
     car_speed = [params.car_speed_min] * n
     car_active = [False] * n
