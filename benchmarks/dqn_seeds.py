@@ -67,7 +67,7 @@ def main() -> None:
 
 
 def _study(args: argparse.Namespace) -> None:
-    from irldrive.rl.policy import evaluate_greedy
+    from irldrive.eval.evaluation import evaluate
     from irldrive.rl.session import train
 
     seeds = parse_seeds(args.seeds)
@@ -82,16 +82,16 @@ def _study(args: argparse.Namespace) -> None:
     for seed in seeds:
         t = time.perf_counter()
         result = train(dataclasses.replace(config, seed=seed), weights, params)
-        ev = evaluate_greedy(result.q_network, params, episodes=args.eval_episodes, seed=args.eval_seed)
+        ev = evaluate(result.q_network, params, episodes=args.eval_episodes, seed=args.eval_seed)
         rows.append(
             {
                 "seed": seed,
                 "collision_free": 1.0 - ev.collision_rate,
-                "collisions": ev.collisions,
+                "collisions": round(float(ev.collisions.sum())),
                 "car_ahead": ev.kinds.car_ahead,
                 "car_beside": ev.kinds.car_beside,
                 "wall": ev.kinds.wall,
-                "lane_keeping": ev.lane_keeping.share_within,
+                "lane_keeping": ev.metrics["lane_keeping"],
                 "seconds": time.perf_counter() - t,
             }
         )

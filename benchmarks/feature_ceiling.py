@@ -52,10 +52,11 @@ def _measure(args: argparse.Namespace) -> None:
     import numpy as np
 
     from irldrive.baselines.dagger import DaggerRound, dagger
+    from irldrive.eval.evaluation import evaluate
+    from irldrive.eval.rollouts import greedy_policy, load_run_network
     from irldrive.experts.scripted import ScriptedStyle, scripted_policy
     from irldrive.rewards import handmade_weights
     from irldrive.rl.learner import linear_reward
-    from irldrive.rl.policy import evaluate_greedy, greedy_policy, load_run_network
     from irldrive.sim.params import SimParams
     from irldrive.sim.rollout import Policy, rollout_episodes
     from irldrive.sim.scenarios import seeded_road_batches
@@ -67,7 +68,7 @@ def _measure(args: argparse.Namespace) -> None:
     rounds_out = []
 
     def report(r: DaggerRound) -> None:
-        ev = evaluate_greedy(r.network, params, episodes=args.eval_episodes, seed=args.eval_seed)
+        ev = evaluate(r.network, params, episodes=args.eval_episodes, seed=args.eval_seed)
         rounds_out.append(
             {
                 "round": r.round,
@@ -94,9 +95,9 @@ def _measure(args: argparse.Namespace) -> None:
     )  # fmt: skip
 
     def returns(policy: Policy) -> dict[str, float]:
-        # the evaluation roads of evaluate_greedy (its default batch of 500)
+        # the evaluation roads of irldrive.eval.evaluation.evaluate (its default batch of 256)
         sums, discounted, crashes, steps, total = [], [], 0, 0, 0.0
-        for k_run, initial in seeded_road_batches(args.eval_seed, args.eval_episodes, params, batch=500):
+        for k_run, initial in seeded_road_batches(args.eval_seed, args.eval_episodes, params, batch=256):
             out = rollout_episodes(policy, k_run, initial, params)
             r = jnp.where(out.valid[:, 1:], linear_reward(weights, out.bins[:, 1:], params.n_bins), 0.0)
             sums.append(np.asarray(jnp.sum(r, axis=1)))

@@ -27,9 +27,9 @@ import numpy as np
 
 from irldrive.cpu_threads import limit_xla_threads
 from irldrive.errors import UserError
+from irldrive.eval.collisions import CollisionKinds, batch_collision_kinds
+from irldrive.eval.rollouts import load_run_network
 from irldrive.rl.network import QNetwork
-from irldrive.rl.policy import load_run_network
-from irldrive.sim.collision_kinds import CollisionKinds, batch_collision_kinds
 from irldrive.sim.core import Observation
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import Policy, rollout_episodes

@@ -12,9 +12,9 @@ from contextlib import contextmanager
 import jax
 import numpy as np
 
+from irldrive.eval.collisions import struck_car
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.state import init_train_state
-from irldrive.sim.collision_kinds import struck_car
 from irldrive.sim.params import SimParams
 from irldrive.sim.scenarios import random_scenarios
 

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from irldrive.baselines.dagger import dagger, labelled_states
+from irldrive.eval.rollouts import greedy_policy
 from irldrive.experts.scripted import ScriptedStyle, scripted_action, scripted_policy
 from irldrive.rl.network import init_q_network
-from irldrive.rl.policy import greedy_policy
 from irldrive.sim.core import observe, step
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import rollout_episodes

@@ -18,9 +18,10 @@ from irldrive.data.feature_expectations import (
     feature_expectations,
     feature_expectations_from_batch,
 )
-from irldrive.data.summary import lane_change_mask, summarise
+from irldrive.data.summary import summarise
 from irldrive.data.trajectories import NO_ACTION, SCHEMA_VERSION, Trajectories
 from irldrive.errors import UserError
+from irldrive.eval.metrics import near_lane_change
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import random_policy, rollout_episodes
 from irldrive.sim.scenarios import random_scenarios
@@ -390,7 +391,7 @@ def test_summary_counts_lane_changes_collisions_and_lane_keeping() -> None:
         [0.1, -0.1, 0.5, -1.5, 0.3, 0.1, 0.1, 0.2, 0.2, 0.2, 0.2, 1.0], np.float32
     )
     tr = Trajectories(**arrays, params=tr.params, source="person", seed=None)
-    mask = lane_change_mask(tr, window=1)
+    mask = near_lane_change(tr.lane, tr.episode_index, 1)
     # Change 0|1 between rows 2 and 3 marks rows 2, 3; change in episode 1 between rows 10, 11 marks 10, 11.
     assert np.flatnonzero(mask).tolist() == [2, 3, 10, 11]
     s = summarise(tr, change_window=1)

@@ -70,7 +70,7 @@ def test_table1_layout_and_paper_values() -> None:
 
 
 def test_collision_kinds_from_terminal_states() -> None:
-    from irldrive.sim.collision_kinds import collision_kinds
+    from irldrive.eval.collisions import collision_kinds
 
     # Four collided episodes of one step each: wall, car ahead, car beside, car behind the centre.
     ego = np.zeros((4, 2, 3))
@@ -85,7 +85,7 @@ def test_collision_kinds_from_terminal_states() -> None:
 
 
 def test_collision_kinds_name_the_car_overlapped_not_the_nearest() -> None:
-    from irldrive.sim.collision_kinds import collision_kinds
+    from irldrive.eval.collisions import collision_kinds
 
     # Boxed in: 1 m left of lane 0's centre, the agent runs into the car ahead in lane 0 (4.45 m
     # ahead, overlapping by 1.8 - 1.0 m sideways) while a car in lane 1 is level with it but clear.
@@ -101,7 +101,7 @@ def test_collision_kinds_name_the_car_overlapped_not_the_nearest() -> None:
 
 
 def test_a_mixtures_metrics_weigh_means_sum_counts_and_leave_medians_out() -> None:
-    from irldrive.eval.evaluate import _mix
+    from irldrive.eval.evaluation import mix_metrics as _mix
 
     one = {
         "collision_rate": 0.1,

@@ -91,9 +91,9 @@ def test_expert_keeps_to_lane_centres_outside_lane_changes(expert_batch: Traject
     assert s.keeping_abs_offset < 0.3
     assert s.keeping_fraction > 0.6  # most of the time it is not changing lanes
     # Between changes it sits at a centre rather than drifting or weaving across the lane.
-    from irldrive.data.summary import lane_change_mask
+    from irldrive.eval.metrics import near_lane_change
 
-    keeping = ~lane_change_mask(expert_batch)
+    keeping = ~near_lane_change(expert_batch.lane, expert_batch.episode_index, 10)
     assert np.mean(np.abs(expert_batch.lateral_offset[keeping]) > 0.5) < 0.01
 
 

@@ -12,7 +12,7 @@ import pytest
 from irldrive.errors import UserError
 from irldrive.experiment import load_experiment
 from irldrive.irl import final_agent, loop
-from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE
+from irldrive.runfiles import CHECKPOINT_DIR, CHECKPOINT_FILE
 
 D = 208
 SETS = ["dqn.n_envs=4", "dqn.buffer_size=100", "dqn.learning_starts=20", "dqn.batch_size=8"]

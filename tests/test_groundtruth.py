@@ -13,10 +13,12 @@ import numpy as np
 import pytest
 
 from irldrive.errors import UserError
+from irldrive.eval.collisions import CollisionKinds
+from irldrive.eval.evaluation import Evaluation, evaluate
 from irldrive.experts.scripted import ScriptedStyle, scripted_policy
 from irldrive.groundtruth import experts
 from irldrive.groundtruth.catalog import resolve_reward, shipped_rewards
-from irldrive.groundtruth.score import Evaluation, Reference, evaluate, mean_ci95, reference, score
+from irldrive.groundtruth.score import Reference, mean_ci95, reference, score
 from irldrive.groundtruth.traffic import harder_traffic
 from irldrive.sim.core import observe
 from irldrive.sim.params import SimParams
@@ -96,19 +98,25 @@ def test_rewards_prefer_different_lanes() -> None:
 
 
 def _toy(
-    returns: list[float], mus: np.ndarray | None = None, collisions: list[float] | None = None
+    mus: np.ndarray | list[float], collisions: list[float] | None = None, gamma: float = 0.0
 ) -> Evaluation:
-    r = np.asarray(returns, np.float64)
+    """An evaluation of given per-episode mus (a list: one feature, so that with w = [1] and gamma 0
+    the returns are the list)."""
+    m = np.asarray(mus, np.float64)
+    m = m[:, None] if m.ndim == 1 else m
+    n = m.shape[0]
+    c = np.zeros(n) if collisions is None else np.asarray(collisions, np.float64)
     return Evaluation(
-        returns=r,
-        mus=np.zeros((r.size, 4)) if mus is None else mus,
-        collisions=np.zeros(r.size) if collisions is None else np.asarray(collisions, np.float64),
-        lengths=np.ones(r.size),
-    )
+        mus=m, collisions=c, lengths=np.ones(n), gamma=gamma, metrics={}, kinds=CollisionKinds(0, 0, 0, 0),
+        sight=None, first_batch=None, first_views=None,  # type: ignore[arg-type]
+    )  # fmt: skip
+
+
+ONE = np.ones(1)
 
 
 def test_score_of_known_returns() -> None:
-    ref = Reference(expert=_toy([10.0, 10.0, 10.0]), random=_toy([0.0, 0.0, 0.0]))
+    ref = Reference(weights=ONE, expert=_toy([10.0, 10.0, 10.0]), random=_toy([0.0, 0.0, 0.0]))
     s = score(_toy([5.0, 5.0, 5.0], collisions=[0.0, 1.0, 0.0]), ref)
     assert s.score == pytest.approx(0.5)
     assert s.ci95 == pytest.approx((0.5, 0.5))
@@ -122,8 +130,8 @@ def test_score_of_a_feature_expectation_exactly_in_between() -> None:
     rng = np.random.default_rng(1)
     w, gamma = rng.uniform(0.1, 1.0, size=4), 0.9
     mu_e, mu_r = rng.uniform(0.5, 1.0, size=(20, 4)), rng.uniform(0.0, 0.3, size=(20, 4))
-    ev = lambda mu: _toy(list(mu @ w / (1 - gamma)), mus=mu)  # noqa: E731
-    ref = Reference(expert=ev(mu_e), random=ev(mu_r))
+    ev = lambda mu: _toy(mu, gamma=gamma)  # noqa: E731
+    ref = Reference(weights=w, expert=ev(mu_e), random=ev(mu_r))
     s = score(ev((mu_e + mu_r) / 2), ref)
     assert s.score == pytest.approx(0.5)
     lo, hi = s.ci95
@@ -133,14 +141,16 @@ def test_score_of_a_feature_expectation_exactly_in_between() -> None:
 
 def test_score_interval_covers_noise_and_requires_the_same_scenarios() -> None:
     rng = np.random.default_rng(2)
-    ref = Reference(expert=_toy(list(10 + rng.normal(size=200))), random=_toy(list(rng.normal(size=200))))
+    ref = Reference(
+        weights=ONE, expert=_toy(list(10 + rng.normal(size=200))), random=_toy(list(rng.normal(size=200)))
+    )
     s = score(_toy(list(5 + rng.normal(size=200))), ref)
     lo, hi = s.ci95
     assert lo < s.score < hi and lo > 0.4 and hi < 0.6
     with pytest.raises(ValueError, match="same scenarios"):
         score(_toy([1.0]), ref)
     with pytest.raises(ValueError, match="beat"):
-        score(_toy([1.0, 2.0]), Reference(expert=_toy([0.0, 0.0]), random=_toy([1.0, 1.0])))
+        score(_toy([1.0, 2.0]), Reference(weights=ONE, expert=_toy([0.0, 0.0]), random=_toy([1.0, 1.0])))
 
 
 def test_mean_ci95_over_seeds() -> None:
@@ -160,13 +170,13 @@ ALIVE = np.full(PARAMS.n_features, 1.0 / PARAMS.n_sensors, np.float32)
 def test_rollout_scores_expert_random_and_their_even_mixture() -> None:
     kw = {"episodes": 24, "seed": 3, "gamma": 0.99}
     ref = reference(straight_policy, ALIVE, SHORT, **kw)
-    assert ref.expert.j > ref.random.j
+    assert ref.j_expert > ref.j_random
     # J = sum_t gamma^t over the states s_0 .. s_T of each episode
     lengths = ref.expert.lengths
-    np.testing.assert_allclose(ref.expert.returns, (1 - 0.99 ** (lengths + 1)) / (1 - 0.99), rtol=1e-5)
-    assert score(evaluate(straight_policy, ALIVE, SHORT, **kw), ref).score == pytest.approx(1.0)
-    assert score(evaluate(random_policy, ALIVE, SHORT, **kw), ref).score == pytest.approx(0.0, abs=1e-9)
-    mix = score(evaluate([(straight_policy, 0.5), (random_policy, 0.5)], ALIVE, SHORT, **kw), ref)
+    np.testing.assert_allclose(ref.expert.returns(ALIVE), (1 - 0.99 ** (lengths + 1)) / (1 - 0.99), rtol=1e-5)
+    assert score(evaluate(straight_policy, SHORT, **kw), ref).score == pytest.approx(1.0)
+    assert score(evaluate(random_policy, SHORT, **kw), ref).score == pytest.approx(0.0, abs=1e-9)
+    mix = score(evaluate([(straight_policy, 0.5), (random_policy, 0.5)], SHORT, **kw), ref)
     assert mix.score == pytest.approx(0.5)
     assert mix.collision_rate == pytest.approx((ref.expert.collision_rate + ref.random.collision_rate) / 2)
 

@@ -102,11 +102,11 @@ def test_flag_errors_are_one_line(tmp_path, capsys):
 def test_play_session_drives_greedily_headless(tmp_path):
     """PlaySession ticks under SDL's dummy driver: the greedy policy steps and the frame is drawn."""
     from irldrive.commands.play import PlaySession
+    from irldrive.eval.rollouts import load_run_network
     from irldrive.render.viewer import Viewer
     from irldrive.rl.checkpoint import save_q_network
     from irldrive.rl.config import DQNConfig
     from irldrive.rl.network import init_q_network
-    from irldrive.rl.policy import load_run_network
     from irldrive.sim.params import SimParams
 
     params = SimParams()

@@ -11,12 +11,13 @@ import numpy as np
 import pytest
 
 from irldrive.errors import UserError
+from irldrive.eval.evaluation import evaluate
+from irldrive.eval.rollouts import greedy_policy_from_run
 from irldrive.rewards import handmade_weights
 from irldrive.rl import loop
 from irldrive.rl.checkpoint import load_checkpoint, load_q_network, save_checkpoint
 from irldrive.rl.monitor import read_metrics
 from irldrive.rl.network import init_q_network
-from irldrive.rl.policy import evaluate_greedy, greedy_policy_from_run
 from irldrive.rl.session import train
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import random_policy, rollout_episodes
@@ -121,9 +122,9 @@ def test_a_short_run_learns_to_keep_off_the_walls():
     random_rate = float(np.mean(np.asarray(rollout_episodes(random_policy, key, initial, PARAMS).collision)))
     cfg = dataclasses.replace(SMALL, total_steps=48_000, exploration_fraction=0.5)
     result = train(cfg, W, PARAMS)
-    trained = evaluate_greedy(result.q_network, PARAMS, episodes=100, seed=42)
+    trained = evaluate(result.q_network, PARAMS, episodes=100, seed=42)
     assert random_rate > 0.95
-    assert trained.collision_rate < 0.6 and trained.mean_length > 150
+    assert trained.collision_rate < 0.6 and trained.lengths.mean() > 150
 
 
 def test_bad_weights_are_one_line_user_errors():
@@ -237,7 +238,7 @@ def test_the_session_result_is_the_validation_best_chunk_network():
     collisions, then the highest return; with validation_metric "return": the highest return; ties:
     the later), training goes on from the last online network, and with validation off the result is
     the last network."""
-    from irldrive.rl.policy import greedy_validation
+    from irldrive.eval.rollouts import greedy_validation
 
     cfg = dataclasses.replace(SMALL, total_steps=1600, validation_episodes=20)
     result = train(cfg, W, PARAMS)
@@ -304,22 +305,6 @@ def test_validation_starts_once_epsilon_has_decayed():
         dataclasses.replace(cfg, validation_episodes=-1)
 
 
-def test_greedy_evaluation_pools_lane_keeping_and_jerk_over_its_batches():
-    from irldrive.eval.metrics import lane_keeping, lateral_jerk
-    from irldrive.rl.policy import rollout_greedy
-
-    net = init_q_network(jax.random.key(5), n_features=208, n_actions=3, hidden=(16,), n_bins=16)
-    ev = evaluate_greedy(net, PARAMS, episodes=6, seed=1, batch=3)
-    outs = []
-    for start in (0, 3):
-        k_init, k_run = jax.random.split(jax.random.fold_in(jax.random.key(1), start))
-        outs.append(jax.device_get(rollout_greedy(net, k_run, random_scenarios(k_init, 3, PARAMS), PARAMS)))
-    cat = lambda f: np.concatenate([getattr(o, f) for o in outs])  # noqa: E731
-    assert ev.lane_keeping == lane_keeping(cat("lane"), cat("lateral_offset"), cat("valid"))
-    jerk = lateral_jerk(cat("ego")[..., 2], cat("valid"), speed=PARAMS.speed, dt=PARAMS.dt)
-    assert ev.jerk == jerk or (np.isnan(ev.jerk.rms) and np.isnan(jerk.rms))
-
-
 def test_dense_training_traffic_fills_the_training_roads_only():
     """With dense_training_traffic the learner's roads hold a car in every slot at reset and respawn."""
     sparse = SimParams(spawn_probability=0.3)
@@ -334,21 +319,3 @@ def test_dense_training_traffic_fills_the_training_roads_only():
     assert float(np.mean(np.asarray(plain_run.state.env.car_active))) < 0.5
     with pytest.raises(ValueError, match="dense_training_traffic"):
         dataclasses.replace(SMALL, dense_training_traffic=1)
-
-
-def test_a_padded_greedy_rollout_drives_each_road_as_the_exact_batch_does(monkeypatch):
-    """`rollout_greedy` pads the batch to a multiple of ROLLOUT_BATCH so that the run's rollouts share
-    one program; the padding must not change any road's episode (each has its index's share of the
-    key), bit for bit."""
-    from irldrive.rl import policy
-
-    monkeypatch.setattr(policy, "ROLLOUT_BATCH", 8)
-    net = init_q_network(jax.random.key(2), n_features=208, n_actions=3, hidden=(16,), n_bins=16)
-    k_init, k_run = jax.random.split(jax.random.key(9))
-    roads = random_scenarios(k_init, 5, PARAMS)
-    exact = policy.rollout_greedy(net, k_run, roads, PARAMS, pad=False)
-    padded = policy.rollout_greedy(net, k_run, roads, PARAMS)
-    for field, a, b in zip(exact._fields, exact, padded, strict=True):
-        assert isinstance(b, np.ndarray) and b.shape == a.shape, field
-        np.testing.assert_array_equal(a, b, err_msg=field)
-    assert int(exact.length.min()) < PARAMS.max_steps  # some road crashed: the episodes differ in length

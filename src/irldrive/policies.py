@@ -27,7 +27,7 @@ def resolve_policy(spec: str, params: SimParams) -> tuple[Policy, SimParams]:
         return scripted_policy(ScriptedStyle(), params), params
     path = Path(spec)
     if path.is_dir():
-        from irldrive.rl.policy import greedy_policy_from_run
+        from irldrive.eval.rollouts import greedy_policy_from_run
 
         return greedy_policy_from_run(path)
     raise UserError(f"--policy {spec!r}: expected one of {', '.join(POLICY_NAMES)} or a run directory")

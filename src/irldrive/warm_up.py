@@ -104,7 +104,7 @@ def _one_chunk_session(dqn: DQNConfig, config: ExperimentConfig) -> Any:
 def _loop_programs(config: ExperimentConfig) -> None:
     """The RL step's session (the first long compilation the loop meets, after iteration 0, which the
     warm-up cannot overtake) and the rollouts that estimate mu(i)."""
-    from irldrive.rl.policy import rollout_greedy
+    from irldrive.eval.rollouts import rollout_greedy
     from irldrive.sim.scenarios import random_scenarios
 
     network = _one_chunk_session(config.dqn, config)

@@ -11,9 +11,9 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from irldrive.eval.collisions import LOST_SECONDS
 from irldrive.eval.evaluate import EVALUATION_FILE, evaluate_run
 from irldrive.platform_record import record_platform
-from irldrive.sim.collision_sight import LOST_SECONDS
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -108,7 +108,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from irldrive.rl.policy import load_run_network
+    from irldrive.eval.rollouts import load_run_network
 
     q, params = load_run_network(args.run_dir)
     seed = args.seed if args.seed is not None else time.time_ns() % (2**31)

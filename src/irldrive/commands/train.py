@@ -130,12 +130,12 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("give the reward: --weights W.npy or --reward handmade (or --resume a run)")
     config, params, weights, source = _resumed_run(args) if args.resume else _fresh_run(args)
 
+    from irldrive.eval.evaluation import evaluate
     from irldrive.rl.monitor import METRICS_FILE, plot_learning_curve, read_metrics
-    from irldrive.rl.policy import evaluate_greedy
     from irldrive.rl.session import train
 
     out: Path = args.out
-    from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE
+    from irldrive.runfiles import CHECKPOINT_DIR, CHECKPOINT_FILE
 
     # A run killed before its first checkpoint starts over (train() drops its partial metrics).
     resume = args.resume and (out / CHECKPOINT_DIR / CHECKPOINT_FILE).exists()
@@ -150,16 +150,22 @@ def run(args: argparse.Namespace) -> int:
     )
     records = read_metrics(out / METRICS_FILE)
     plot_learning_curve(records, out / CURVE_FILE, title=f"DQN on reward {source}")
-    evaluation = evaluate_greedy(result.q_network, params, episodes=args.eval_episodes, seed=args.eval_seed)
+    evaluation = evaluate(result.q_network, params, episodes=args.eval_episodes, seed=args.eval_seed)
+    m = evaluation.metrics
+    assert evaluation.sight is not None  # one network: its sight is defined
     summary = {
         "episodes": evaluation.episodes,
-        "collisions": evaluation.collisions,
+        "collisions": round(float(evaluation.collisions.sum())),
         "collision_rate": evaluation.collision_rate,
-        "mean_length": evaluation.mean_length,
+        "mean_length": m["mean_episode_length"],
         "collision_kinds": evaluation.kinds._asdict(),
         "collision_sight": evaluation.sight.summary(),
-        "lane_keeping": evaluation.lane_keeping._asdict(),
-        "rms_lateral_jerk": evaluation.jerk.rms,
+        "lane_keeping": {
+            "share_within": m["lane_keeping"],
+            "mean_abs_offset": m["mean_abs_lane_offset"],
+            "lane_changes_per_episode": m["lane_changes_per_episode"],
+        },
+        "rms_lateral_jerk": m["rms_lateral_jerk"],
         "seed": args.eval_seed,
         "train_seconds": result.seconds,
     }

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from irldrive.data.trajectories import Trajectories
+from irldrive.eval.metrics import near_lane_change
 
 DEFAULT_CHANGE_WINDOW = 10
 """States within this many steps of a change of lane index count as part of a lane change."""
@@ -41,19 +42,6 @@ class TrajectorySummary:
     """The window used for keeping_abs_offset (steps)."""
 
 
-def lane_change_mask(trajectories: Trajectories, *, window: int = DEFAULT_CHANGE_WINDOW) -> np.ndarray:
-    """(N,) bool: states within `window` steps of a change of lane index in their own episode."""
-    lane = trajectories.lane.astype(np.int64)
-    episode = trajectories.episode_index
-    n = trajectories.n_states
-    near = np.zeros(n, bool)
-    # A change between rows i and i + 1 of one episode marks s_{i+1-window} .. s_{i+window} of it.
-    for i in np.flatnonzero((lane[1:] != lane[:-1]) & (episode[1:] == episode[:-1])).tolist():
-        rows = np.arange(max(i + 1 - window, 0), min(i + window, n - 1) + 1)
-        near[rows[episode[rows] == episode[i]]] = True
-    return near
-
-
 def summarise(trajectories: Trajectories, *, change_window: int = DEFAULT_CHANGE_WINDOW) -> TrajectorySummary:
     """The numbers `irldrive demos show` prints."""
     tr = trajectories
@@ -62,7 +50,7 @@ def summarise(trajectories: Trajectories, *, change_window: int = DEFAULT_CHANGE
     same = episode[1:] == episode[:-1]
     changes = int(np.sum(np.abs(lane[1:] - lane[:-1])[same]))
     offset = np.abs(tr.lateral_offset.astype(np.float64))
-    keeping = ~lane_change_mask(tr, window=change_window)
+    keeping = ~near_lane_change(tr.lane, tr.episode_index, change_window)
     collided = np.flatnonzero(tr.episode_collision)
     fractions = np.bincount(lane, minlength=tr.params.n_lanes) / tr.n_states
     return TrajectorySummary(

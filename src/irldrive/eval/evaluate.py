@@ -1,53 +1,48 @@
-"""`evaluate`: the final policy of an IRL run and the expert on held-out seeded scenarios, side by side.
+"""`evaluate_run`: an IRL run's final agent, the loop's own final policy and the expert on the same
+held-out seeded roads (`irldrive.eval.evaluation.evaluate`), side by side, into evaluation.json.
 
-Both drive the same `eval.episodes` random initial roads (seed `eval.seed`, distinct from the demos'
-and the loop's) with the same traffic stream. A mixed final policy (irl.final_policy = "mixture") is
-evaluated exactly by linearity: every component drives all scenarios and each figure is the
-lambda-weighted mean of the components' figures. With `final.retrain` the agent is the DQN trained on
-the final weights (`irldrive.irl.final_agent`) and the loop's own final policy is evaluated beside it
-(`loop_agent`).
+With `final.retrain` the agent is the DQN trained on the final weights (`irldrive.irl.final_agent`)
+and the loop's own final policy is evaluated beside it (`loop_agent`); a mixed final policy is
+evaluated exactly (`evaluate`'s mixtures).
 
-`value_under_own_reward` asks who drives better by the agent's own objective: w(i)·mu on these
-scenarios for agent, loop policy and expert, where w(i) (unit norm, unshifted) is the reward the agent
-and the loop's final policy were trained on and mu is (1 - gamma)-normalised, so a difference of
-values is (1 - gamma) times the difference of their discounted returns under that reward
-(`irldrive.data.feature_expectations`); `value_gap_to_expert_stderr` is the standard error of a
-policy's mean difference from the expert's, episode by episode (the same roads). The expert never
-crashes; an expert clearly ahead (by more than two standard errors, as the report reads it) by the
-agent's own reward says the RL step did not find that reward's best policy, an agent clearly ahead
-says the reward pays for the agent's way of driving, crashes and all. Absent for a mixture (its
-components had different rewards).
+`value_under_own_reward` asks who drives better by the agent's own objective: w(i)·mu on these roads
+for agent, loop policy and expert, where w(i) (unit norm) is the reward the agent and the loop's
+final policy were trained on and mu is (1 - gamma)-normalised; `value_gap_to_expert_stderr` is the
+standard error of a policy's mean difference from the expert's, road by road. An expert clearly
+ahead by the agent's own reward says the RL step did not find that reward's best policy; an agent
+clearly ahead says the reward pays for the agent's way of driving, crashes and all. Absent for a
+mixture (its components had different rewards).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import jax
 import numpy as np
 
-from irldrive.data.feature_expectations import batch_episode_feature_sums
 from irldrive.errors import UserError
-from irldrive.eval.figures import COLLISIONS_FIGURE, write_collisions_figure
-from irldrive.eval.metrics import collision_rate, lane_keeping, lateral_jerk
+from irldrive.eval.evaluation import Evaluation, evaluate
+from irldrive.eval.figures import write_collisions_figure
 from irldrive.eval.table1 import gap_table, paper_table1, table1_cells, table1_csv, table1_markdown
 from irldrive.experiment import ExperimentConfig, load_experiment
 from irldrive.experts.scripted import scripted_policy
 from irldrive.io import atomic_write_text
-from irldrive.irl.final_agent import Agent, final_agent, loop_agent, own_reward
-from irldrive.irl.loop import STATE_FILE, IRLHistory, final_choice
-from irldrive.rl.policy import rollout_greedy
-from irldrive.sim.collision_kinds import batch_collision_kinds
-from irldrive.sim.collision_sight import StruckCarViews, sight_of, struck_car_views
-from irldrive.sim.rollout import EpisodeBatch, rollout_episodes
-from irldrive.sim.scenarios import SCENARIO_NAMES, fixed_scenario, random_scenarios, stack_states
+from irldrive.irl.final_agent import final_agent, loop_agent, own_reward
+from irldrive.irl.loop import IRLHistory, final_choice
+from irldrive.runfiles import (
+    COLLISIONS_FIGURE,
+    CONFIG_FILE,
+    EVALUATION_FILE,
+    STATE_FILE,
+    TABLE1_CSV_FILE,
+    TABLE1_MD_FILE,
+)
+from irldrive.sim.scenarios import SCENARIO_NAMES, fixed_scenario, stack_states
 from irldrive.sim.state import SimState
-
-EVALUATION_FILE = "evaluation.json"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,17 +59,11 @@ def load_run(out: Path) -> RunData:
     out = Path(out)
     if not out.is_dir():
         raise UserError(f"{out}: no such run directory")
-    config = load_experiment(out / "config.toml")
+    config = load_experiment(out / CONFIG_FILE)
     state = out / STATE_FILE
     if not state.exists():
         raise UserError(f"{state}: missing; run `irldrive irl` first")
     return RunData(out=out, config=config, history=IRLHistory.load(state))
-
-
-def held_out_scenarios(config: ExperimentConfig) -> tuple[jax.Array, SimState]:
-    """The rollout key and the initial roads of the evaluation."""
-    k_init, k_run = jax.random.split(jax.random.key(config.eval.seed))
-    return k_run, random_scenarios(k_init, config.eval.episodes, config.sim)
 
 
 def figure_scenarios(config: ExperimentConfig) -> tuple[jax.Array, SimState]:
@@ -84,136 +73,64 @@ def figure_scenarios(config: ExperimentConfig) -> tuple[jax.Array, SimState]:
     )
 
 
-def driving_metrics(
-    batch: EpisodeBatch, config: ExperimentConfig, *, views: StruckCarViews | None = None
-) -> dict[str, Any]:
-    """Collision rate, lane keeping and lateral jerk of a batch of episodes (NumPy floats); `views`:
-    the batch's `struck_car_views`, if already computed."""
-    b = jax.device_get(batch)
-    crash = collision_rate(np.asarray(b.collision))
-    lk = lane_keeping(
-        b.lane,
-        b.lateral_offset,
-        b.valid,
-        tolerance=config.eval.lane_tolerance,
+def held_out(config: ExperimentConfig, agent: Any) -> Evaluation:
+    """An agent (a network, a policy or a mixture) on the run's held-out roads (`[eval]`)."""
+    return evaluate(
+        agent,
+        config.sim,
+        episodes=config.eval.episodes,
+        seed=config.eval.seed,
+        gamma=config.dqn.gamma,
+        lane_tolerance=config.eval.lane_tolerance,
         lane_change_window=config.eval.lane_change_window,
     )
-    jerk = lateral_jerk(b.ego[..., 2], b.valid, speed=config.sim.speed, dt=config.sim.dt)
-    kinds = batch_collision_kinds(b, config.sim)
-    sight = sight_of(struck_car_views(b, config.sim) if views is None else views, config.sim.dt)
-    time_in_lane = np.bincount(b.lane[b.valid], minlength=config.sim.n_lanes) / max(1, int(b.valid.sum()))
-    return {
-        "collision_rate": crash.value,
-        "collision_rate_ci95": [crash.low, crash.high],
-        "collisions_by_kind": kinds._asdict(),
-        # counts only (a mixture sums them over its components' runs, as collisions_by_kind)
-        "collision_sight": {"car_collisions": sight.collisions, "lost_from_view": int(sight.lost.sum())},
-        # medians (m/s; None without such a collision), which do not mix: None for a mixture
-        "struck_car_speed": sight.median_struck_speeds(),
-        "lane_keeping": lk.share_within,
-        "mean_abs_lane_offset": lk.mean_abs_offset,
-        "lane_changes_per_episode": lk.lane_changes_per_episode,
-        "time_per_lane": [float(v) for v in time_in_lane],
-        "rms_lateral_jerk": jerk.rms,
-        "max_lateral_jerk": jerk.maximum,
-        "mean_episode_length": float(np.mean(b.length)),
-    }
 
 
-UNMIXED = ("struck_car_speed",)
-"""Metrics of one policy's episodes that a mixture's components do not combine into (medians)."""
-
-
-def _mix(records: list[dict[str, Any]], weights: list[float]) -> dict[str, Any]:
-    """lambda-weighted mean of metric records (maxima take the maximum; UNMIXED: None)."""
-    if len(records) == 1:
-        return records[0]
-    out: dict[str, Any] = {}
-    for key in records[0]:
-        values = [r[key] for r in records]
-        if key in UNMIXED:
-            out[key] = None
-        elif isinstance(values[0], dict):  # counts: summed over the components' runs
-            out[key] = {k: sum(v[k] for v in values) for k in values[0]}
-        elif key.startswith("max_"):
-            out[key] = max(values)
-        else:
-            out[key] = (np.tensordot(np.asarray(weights), np.asarray(values, np.float64), axes=1)).tolist()
-    return out
-
-
-def evaluate_run(
-    out: Path, *, before_agent: Callable[[], None] | None = None, episodes: int | None = None
-) -> dict[str, Any]:
+def evaluate_run(out: Path | str, *, episodes: int | None = None) -> dict[str, Any]:
     """Evaluate a finished run; writes evaluation.json, table1.md and table1.csv into it.
 
-    The expert and the loop's own policy drive first; `before_agent`, if given, is called before the
-    final agent is read (`irldrive reproduce` waits there for the final agent's second process,
-    `irldrive.irl.final_ahead`). `episodes`: drive that many held-out scenarios instead of the run's
-    `eval.episodes` (the first ones are the same roads: `random_scenarios` draws each from its index)."""
-    run = load_run(out)
+    episodes: drive that many held-out roads instead of the run's `eval.episodes` (the first ones
+    are the same roads)."""
+    run = load_run(Path(out))
     config, history = run.config, run.history
     if episodes is not None:
         try:  # EvalConfig checks the count
             config = dataclasses.replace(config, eval=dataclasses.replace(config.eval, episodes=episodes))
         except ValueError as e:
             raise UserError(f"--episodes: {e}") from None
-    key, initial = held_out_scenarios(config)
-    gamma = config.dqn.gamma
-    absorbing = config.dqn.absorbing_collisions
-
-    expert_batch = rollout_episodes(
-        scripted_policy(config.demos.expert, config.sim), key, initial, config.sim
-    )
-    expert = driving_metrics(expert_batch, config)
     reward = own_reward(config, history, run.out)
+    w_own = None if reward is None else np.asarray(reward[1], np.float64)
 
-    def mu_and_values(batch: EpisodeBatch) -> tuple[np.ndarray, np.ndarray | None]:
-        """mu (float64, `irldrive.data.feature_expectations`) of a batch of episodes, and each episode's
-        (1 - gamma) discounted return by the agent's own reward, (E,) float64 (None for a mixture),
-        from one computation of the episodes' discounted feature sums."""
-        sums = batch_episode_feature_sums(batch, gamma, n_bins=config.sim.n_bins, absorbing=absorbing)
-        mu = np.asarray(jax.numpy.mean(sums, axis=0), np.float64)  # as feature_expectations_from_batch
-        values = None if reward is None else np.asarray(sums, np.float64) @ np.asarray(reward[1], np.float64)
-        return mu, values
+    def metrics(ev: Evaluation) -> dict[str, Any]:
+        record = dict(ev.metrics)
+        if w_own is not None:
+            record["value_under_own_reward"] = float((ev.mus @ w_own).mean())
+        return record
 
-    def drive(agent: Agent, figure: Path | None) -> tuple[dict[str, Any], np.ndarray, np.ndarray | None]:
-        """The metrics, mu and episode values of a policy (one network, or a mixture by linearity, which
-        has no values: see the module docstring), on these roads."""
-        records, mus = [], []
-        values = None
-        main_component = max(range(len(agent)), key=lambda c: agent[c][1])
-        for c, (network, _) in enumerate(agent):
-            batch = rollout_greedy(network, key, initial, config.sim)
-            views = struck_car_views(batch, config.sim)  # once, for the metrics and the figure
-            records.append(driving_metrics(batch, config, views=views))
-            if figure is not None and c == main_component:
-                write_collisions_figure(batch, config.sim, figure, views=views)
-            mu, values = mu_and_values(batch)
-            mus.append(mu)
-        lam = [p for _, p in agent]
-        return _mix(records, lam), np.tensordot(np.asarray(lam), np.stack(mus), axes=1), values
-
-    mu_e, expert_values = mu_and_values(expert_batch)
+    expert_ev = held_out(config, scripted_policy(config.demos.expert, config.sim))
+    expert = metrics(expert_ev)
+    mu_e = expert_ev.mu
+    evaluations = []  # (record, evaluation) of the loop's policy and the agent
     loop: dict[str, Any] | None = None
-    driven: list[tuple[dict[str, Any], np.ndarray | None]] = []  # the others, with their episode values
     if config.final.retrain:  # the loop's own final policy, beside the retrained agent
-        loop, mu_loop, loop_values = drive(loop_agent(config, history, run.out), None)
-        driven.append((loop, loop_values))
-        loop_gaps = gap_table(mu_e, mu_loop, n_bins=config.sim.n_bins)
+        loop_ev = held_out(config, loop_agent(config, history, run.out))
+        loop = metrics(loop_ev)
+        loop_gaps = gap_table(mu_e, loop_ev.mu, n_bins=config.sim.n_bins)
         loop["max_table1_gap"] = float(table1_cells(loop_gaps).max())
         loop["max_feature_gap"] = float(loop_gaps.max())
-    if before_agent is not None:
-        before_agent()
-    agent, mu_a, agent_values = drive(final_agent(config, history, run.out), run.out / COLLISIONS_FIGURE)
-    driven.append((agent, agent_values))
+        evaluations.append((loop, loop_ev))
+    agent_ev = held_out(config, final_agent(config, history, run.out))
+    agent = metrics(agent_ev)
+    evaluations.append((agent, agent_ev))
+    write_collisions_figure(
+        agent_ev.first_batch, config.sim, run.out / COLLISIONS_FIGURE, views=agent_ev.first_views
+    )
+    mu_a = agent_ev.mu
 
-    if expert_values is not None:  # who drives better by the agent's own objective
-        expert["value_under_own_reward"] = float(expert_values.mean())
-        for record, values in driven:
-            assert values is not None  # a single policy's reward: every policy has values
-            gap = values - expert_values  # paired: the same roads and traffic
-            record["value_under_own_reward"] = float(values.mean())
+    if w_own is not None:  # paired on the same roads: the standard error of the mean difference
+        expert_values = expert_ev.mus @ w_own
+        for record, ev in evaluations:
+            gap = ev.mus @ w_own - expert_values
             record["value_gap_to_expert_stderr"] = (
                 float(gap.std(ddof=1) / np.sqrt(len(gap))) if len(gap) > 1 else None
             )
@@ -262,6 +179,6 @@ def evaluate_run(
         "mu_agent": mu_a.tolist(),
     }
     atomic_write_text(run.out / EVALUATION_FILE, json.dumps(result, indent=1) + "\n")
-    atomic_write_text(run.out / "table1.md", table1_markdown(cells, paper) + "\n")
-    atomic_write_text(run.out / "table1.csv", table1_csv(cells, paper))
+    atomic_write_text(run.out / TABLE1_MD_FILE, table1_markdown(cells, paper) + "\n")
+    atomic_write_text(run.out / TABLE1_CSV_FILE, table1_csv(cells, paper))
     return result

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.lines import Line2D
 
+from irldrive.eval.collisions import StruckCarViews, sight_of, struck_car_views
 from irldrive.render.drawing import (
     AGENT_COLOUR,
     CAR_COLOUR,
@@ -22,7 +23,6 @@ from irldrive.render.drawing import (
     path_x_range,
     save_figure,
 )
-from irldrive.sim.collision_sight import StruckCarViews, sight_of, struck_car_views
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch
 
@@ -135,7 +135,7 @@ def collisions_figure(
 ) -> Path | None:
     """The last `seconds` before the first `panels` collisions with a car of a batch, one road each:
     the agent's path (red), the car it struck (thick blue where some sensor saw it, dotted grey
-    where no sensor did: `irldrive.sim.collision_sight`), the other car's track (thin), both cars'
+    where no sensor did: `irldrive.eval.collisions`), the other car's track (thin), both cars'
     outlines at the impact. `views`: the batch's `struck_car_views`, if already computed. Returns None
     (and writes nothing) without a collision with a car."""
     views = struck_car_views(batch, params) if views is None else views

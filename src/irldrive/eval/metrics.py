@@ -1,6 +1,6 @@
 """Driving metrics of batched episodes, the classical motion-planning yardsticks of the paper's
 section 3c: collisions, lane keeping and jerk (what each collision was with:
-`irldrive.sim.collision_kinds`). Inputs are NumPy views of an `EpisodeBatch`.
+`irldrive.eval.collisions`). Inputs are NumPy views of an `EpisodeBatch`.
 
 Definitions (the paper names these metrics without defining them; these are ours):
 - collision rate: the share of episodes that end in a collision, with a 95% Wilson interval;
@@ -57,17 +57,26 @@ def collision_rate(collision: np.ndarray) -> Interval:
     return wilson_interval(int(c.sum()), int(c.size))
 
 
+def near_lane_change(lane: np.ndarray, episode: np.ndarray, window: int) -> np.ndarray:
+    """(N,) bool: states within a lane change, of N states in episode order (lane, episode (N,) int).
+
+    A change of lane index between states i - 1 and i of one episode marks its states
+    i - window .. i + window - 1."""
+    lane, episode = np.asarray(lane), np.asarray(episode)
+    n = lane.shape[0]
+    near = np.zeros(n, bool)
+    for i in (np.flatnonzero((lane[1:] != lane[:-1]) & (episode[1:] == episode[:-1])) + 1).tolist():
+        rows = np.arange(max(i - window, 0), min(i + window, n))
+        near[rows[episode[rows] == episode[i]]] = True
+    return near
+
+
 def lane_change_mask(lane: np.ndarray, valid: np.ndarray, window: int) -> np.ndarray:
-    """(E, T+1) bool: steps within `window` steps of a change of lane index (lane (E, T+1) int)."""
+    """(E, T+1) bool: valid steps within a lane change (`near_lane_change`; lane (E, T+1) int).
+    Steps past an episode's end repeat its last state, so they hold no change."""
     lane = np.asarray(lane)
-    valid = np.asarray(valid, bool)
-    change = np.zeros(lane.shape, bool)
-    change[:, 1:] = (lane[:, 1:] != lane[:, :-1]) & valid[:, 1:]
-    mask = np.zeros(lane.shape, bool)
-    n = lane.shape[1]
-    for e, t in zip(*np.nonzero(change), strict=True):
-        mask[e, max(0, t - window) : min(n, t + window)] = True
-    return mask & valid
+    episode = np.repeat(np.arange(lane.shape[0]), lane.shape[1])
+    return near_lane_change(lane.ravel(), episode, window).reshape(lane.shape) & np.asarray(valid, bool)
 
 
 class LaneKeeping(NamedTuple):

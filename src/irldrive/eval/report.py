@@ -12,8 +12,10 @@ import tomli_w
 
 from irldrive.config import differing_fields
 from irldrive.errors import UserError
+from irldrive.eval.collisions import LOST_SECONDS
 from irldrive.eval.evaluate import EVALUATION_FILE, RunData, figure_scenarios, load_run
 from irldrive.eval.figures import COLLISIONS_FIGURE, margin_figure, scenario_paths_figure, weights_figure
+from irldrive.eval.rollouts import rollout_greedy
 from irldrive.eval.table1 import paper_table1, table1_markdown
 from irldrive.experiment import ExperimentConfig, experiment_to_dict
 from irldrive.experts.scripted import scripted_policy
@@ -24,8 +26,6 @@ from irldrive.platform_record import platform_summary, read_platforms
 from irldrive.render.drawing import new_figure, save_figure
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.monitor import METRICS_FILE, plot_learning_curve, read_metrics
-from irldrive.rl.policy import rollout_greedy
-from irldrive.sim.collision_sight import LOST_SECONDS
 from irldrive.sim.rollout import EpisodeBatch, rollout_episodes
 from irldrive.sim.scenarios import SCENARIO_DESCRIPTIONS, SCENARIO_NAMES
 
@@ -316,7 +316,7 @@ def write_report(out: Path, *, drawn: dict[str, Path] | None = None) -> Path:
         differ.append(
             f"Of the agent's {n_car} collisions with a car, {n_lost} came after the car struck had been out of "
             f"every sensor's view for {LOST_SECONDS:g} s or more since it was first seen "
-            "(`irldrive.sim.collision_sight`; the 13 rays are 15 degrees apart, so a car in the next lane "
+            "(`irldrive.eval.collisions`; the 13 rays are 15 degrees apart, so a car in the next lane "
             "20-38 m ahead reads on no sensor); in the "
             f"other {n_car - n_lost} the agent had the car in view, but for flickers between rays, and did not "
             "get out of its way."

@@ -45,27 +45,20 @@ from irldrive.config import to_dict
 from irldrive.data.feature_expectations import feature_expectations_from_batch
 from irldrive.data.trajectories import Trajectories
 from irldrive.errors import UserError
+from irldrive.eval.evaluation import Evaluation, evaluate
+from irldrive.eval.rollouts import Agent, Mixture, rollout_greedy
 from irldrive.experiment import ExperimentConfig, experiment_to_dict
 from irldrive.groundtruth import experts
 from irldrive.groundtruth.experts import expert_key
-from irldrive.groundtruth.score import (
-    Agent,
-    Evaluation,
-    Mixture,
-    Reference,
-    evaluate,
-    mean_ci95,
-    reference,
-    score,
-)
+from irldrive.groundtruth.score import Reference, mean_ci95, reference, score
 from irldrive.groundtruth.settings import BenchmarkConfig
 from irldrive.groundtruth.traffic import harder_traffic
 from irldrive.io import atomic_write_text
 from irldrive.irl.final_agent import loop_agent
 from irldrive.irl.loop import final_choice, run_irl
 from irldrive.rl.network import QNetwork
-from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE, rollout_greedy
 from irldrive.rl.session import train
+from irldrive.runfiles import CHECKPOINT_DIR, CHECKPOINT_FILE
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch
 from irldrive.sim.scenarios import random_scenarios
@@ -211,7 +204,6 @@ class Benchmark:
         cfg = self.config
         return evaluate(
             agent,
-            self.weights,
             self.params[traffic],
             episodes=cfg.eval.episodes,
             seed=cfg.eval.seed,
@@ -238,8 +230,8 @@ class Benchmark:
         for traffic in TRAFFIC:
             ref = self.reference(traffic)
             out[traffic] = {
-                "expert_return": ref.expert.j,
-                "random_return": ref.random.j,
+                "expert_return": ref.j_expert,
+                "random_return": ref.j_random,
                 "expert_collision_rate": ref.expert.collision_rate,
                 "random_collision_rate": ref.random.collision_rate,
                 "expert_episode_length": float(ref.expert.lengths.mean()),

@@ -39,15 +39,15 @@ import numpy as np
 
 from irldrive.config import to_dict
 from irldrive.errors import UserError
-from irldrive.groundtruth.score import evaluate
+from irldrive.eval.evaluation import evaluate
 from irldrive.io import atomic_write_bytes, atomic_write_text
 from irldrive.irl.updates import unit_reward
 from irldrive.rewards import check_weights
 from irldrive.rl.checkpoint import load_q_network
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.network import QNetwork
-from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE, Q_NETWORK_FILE
 from irldrive.rl.session import train
+from irldrive.runfiles import CHECKPOINT_DIR, CHECKPOINT_FILE, Q_NETWORK_FILE
 from irldrive.sim.params import SimParams
 
 CACHE_VERSION = 3
@@ -163,18 +163,23 @@ def optimal_expert(
             q = train(config, unit, params, out_dir=sdir, resume=resume, progress=progress).q_network
         ev = evaluate(
             q,
-            w,
             params,
             episodes=selection.validation_episodes,
             seed=selection.validation_seed,
             gamma=config.gamma,
         )
-        record = {"return": ev.j, "collision_rate": ev.collision_rate, "seconds": time.perf_counter() - t0}
+        record = {
+            "return": float(ev.returns(w).mean()),
+            "collision_rate": ev.collision_rate,
+            "seconds": time.perf_counter() - t0,
+        }
         atomic_write_text(sdir / VALIDATION_FILE, json.dumps(record) + "\n")
         # The replay makes the checkpoint large; the finished network is all that is needed now.
         shutil.rmtree(sdir / CHECKPOINT_DIR, ignore_errors=True)
         records.append(record)
-        say(f"expert: session {k + 1}: validation return {ev.j:.2f}, collisions {ev.collision_rate:.1%}")
+        say(
+            f"expert: session {k + 1}: validation return {record['return']:.2f}, collisions {ev.collision_rate:.1%}"
+        )
 
     best = int(np.argmax([r["return"] for r in records]))
     _write_summary(folder, w, unit, dqn_config, selection, params, records, best)

@@ -42,8 +42,8 @@ from irldrive.irl.loop import IRLHistory, final_choice, iteration_dir, load_iter
 from irldrive.irl.updates import nonnegative_reward
 from irldrive.rl.checkpoint import load_q_network, save_q_network
 from irldrive.rl.network import QNetwork
-from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE, Q_NETWORK_FILE
 from irldrive.rl.session import train
+from irldrive.runfiles import CHECKPOINT_DIR, CHECKPOINT_FILE, Q_NETWORK_FILE
 
 FINAL_DIR = "final"
 """The final agent's folder in a run directory."""

@@ -43,8 +43,8 @@ from irldrive.irl.final_agent import final_rl_dir, train_final_agent, train_fina
 from irldrive.irl.loop import IRLHistory
 from irldrive.rl.monitor import METRICS_FILE, read_metrics
 from irldrive.rl.network import QNetwork
-from irldrive.rl.policy import Q_NETWORK_FILE
 from irldrive.rl.session import training_bar
+from irldrive.runfiles import Q_NETWORK_FILE
 
 
 class FinalAgentAhead:

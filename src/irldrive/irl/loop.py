@@ -37,6 +37,7 @@ import numpy as np
 
 from irldrive.data.feature_expectations import feature_expectations_from_batch
 from irldrive.errors import UserError
+from irldrive.eval.rollouts import rollout_greedy
 from irldrive.experiment import ExperimentConfig
 from irldrive.io import atomic_save_npy, atomic_save_npz, atomic_write_text
 from irldrive.irl.mwal import mwal_mixture, mwal_update
@@ -51,9 +52,9 @@ from irldrive.irl.updates import (
 )
 from irldrive.rl.checkpoint import load_checkpoint, load_q_network, save_q_network
 from irldrive.rl.network import QNetwork
-from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE, Q_NETWORK_FILE, rollout_greedy
 from irldrive.rl.session import train
 from irldrive.rl.state import TrainState, init_train_state
+from irldrive.runfiles import CHECKPOINT_DIR, CHECKPOINT_FILE, Q_NETWORK_FILE
 from irldrive.sim.scenarios import random_scenarios
 
 STATE_FILE = "irl_state.npz"

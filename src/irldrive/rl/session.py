@@ -31,7 +31,7 @@ import dataclasses
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
@@ -45,15 +45,12 @@ from irldrive.rl.config import DQNConfig
 from irldrive.rl.loop import chunk_function
 from irldrive.rl.monitor import MetricsLog, chunk_record
 from irldrive.rl.network import QNetwork
-from irldrive.rl.policy import (
-    CHECKPOINT_DIR,
-    CHECKPOINT_FILE,
-    Q_NETWORK_FILE,
-    ValidationScore,
-    greedy_validation,
-)
 from irldrive.rl.state import TrainState, continue_session, init_train_state
+from irldrive.runfiles import CHECKPOINT_DIR, CHECKPOINT_FILE, Q_NETWORK_FILE
 from irldrive.sim.params import SimParams
+
+if TYPE_CHECKING:  # eval imports rl.network: at run time, imported where validated
+    from irldrive.eval.rollouts import ValidationScore
 
 
 @dataclasses.dataclass(frozen=True)
@@ -231,10 +228,12 @@ def _validate(
     them that is at least as good as the best so far (`DQNConfig.validation_metric`; ties keep the
     later one, the average after the online network). Returns (state, the scores by candidate name,
     "online" or "average" if one of this chunk's networks became the best, else None). pad: run the
-    validation in the batches of the run's other rollouts (`irldrive.rl.policy.ROLLOUT_BATCH`), which
+    validation in the batches of the run's other rollouts (`irldrive.eval.rollouts.ROLLOUT_BATCH`), which
     share its program only where the training traffic is the simulator's own."""
     if not config.validates_at(int(state.step), budget):
         return state, {}, None
+    from irldrive.eval.rollouts import greedy_validation
+
     candidates = {"online": state.online}
     if config.snapshot_average > 0:
         candidates["average"] = state.average_online

@@ -12,8 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from irldrive.sim.collision_kinds import batch_collision_kinds
-from irldrive.sim.collision_sight import car_in_view, collision_sight, struck_car_views
+from irldrive.eval.collisions import batch_collision_kinds, car_in_view, collision_sight, struck_car_views
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch, rollout_episodes, straight_policy
 from irldrive.sim.scenarios import SCENARIO_NAMES, fixed_scenario, stack_states

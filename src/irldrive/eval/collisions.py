@@ -1,28 +1,24 @@
-"""How long the car an agent struck had been in view of its sensors before the collision: a surprise,
-a car seen and then lost from view, or a car in view all along that the policy did not get away from?
+"""Collision analysis of a batch of episodes: what each collision was with, and how long the car
+struck had been in view of the sensors before it.
 
-The 13 rays are 15 degrees apart, so from a lane centre at heading 0 a car in the *next* lane is seen
-only up to about 20 m ahead (by the 15 degree ray; the ray straight ahead stays in the agent's own
-lane out to the full 38.4 m): a car there 20-38 m ahead reads on no sensor, and a car between two
-rays flickers out of view for a step or two. This module measures what the struck car looked like to
-the sensors before each collision.
+*Kinds* (from each episode's terminal state): a wall, a car ahead, a car beside, or a car no sensor
+could see (its front behind the agent's centre; only with `passed_cars_leave` off).
 
-Per collision with a car (wall collisions are left out), from an `EpisodeBatch`:
+*Sight* (per collision with a car). The 13 rays are 15 degrees apart, so from a lane centre a car in
+the next lane is seen only up to about 20 m ahead, and a car between two rays flickers out of view
+for a step or two. For the struck car:
 
-- *in view*: the car is the first thing some ray hits (its ray-box distance is that sensor's
-  recorded reading, under the range);
-- *first seen*: seconds from the first step the car was in view (since it appeared in its slot) to
-  the collision;
-- *last seen*: seconds of the unbroken stretch in view that ends at the collision;
-- *lost from view*: between the two, the car was out of every ray's view for at least
-  `LOST_SECONDS` without a break (shorter gaps are flickers between rays);
-- *speed*: the struck car's speed along the road (m/s), and whether it was *ahead* (as
-  `irldrive.sim.collision_kinds`: its centre ahead of the agent's front half) or beside. The agent
-  always drives faster, so the struck car's speed sets the closing speed, which one frame of binned
-  readings does not show (the paper run's final agents mostly struck slow cars ahead, where the gap
-  closes fastest, and fast cars beside, which stay beside longest: `docs/paper_run.md`).
+- *in view*: it is the first thing some ray hits (its ray-box distance is that sensor's reading);
+- *first seen*: seconds from the first step it was in view (since it appeared in its slot) to the
+  collision; *last seen*: seconds of the unbroken stretch in view that ends at the collision;
+- *lost from view*: between the two, out of every ray's view for at least `LOST_SECONDS` in one
+  stretch (shorter gaps are flickers between rays);
+- *speed*: its speed along the road (m/s), and whether it was *ahead* or beside. The agent always
+  drives faster, so the struck car's speed sets the closing speed, which one frame of binned
+  readings does not show (`docs/paper_run.md`).
 
-Plain NumPy over the episodes' arrays after one jitted ray cast (it runs once per evaluation).
+Plain NumPy over the arrays of an `irldrive.sim.rollout.EpisodeBatch`, after a few jitted geometry
+calls (compiled once per batch shape).
 """
 
 from __future__ import annotations
@@ -34,10 +30,106 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from irldrive.sim.collision_kinds import car_is_ahead, struck_car
-from irldrive.sim.geometry import ray_box_distance_dir
+from irldrive.sim.geometry import obb_aabb_gap, oriented_half_extent_y, ray_box_distance_dir
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch
+
+# Compiled, with the car's sizes fixed: op by op, each call would compile a program per operation.
+_half_extent_y = jax.jit(oriented_half_extent_y, static_argnums=(1, 2))
+_gap = jax.jit(obb_aabb_gap, static_argnums=(3, 4, 7, 8))
+
+
+class CollisionKinds(NamedTuple):
+    """What each collision was with, from the terminal state of each collided episode."""
+
+    wall: int
+    """The agent's outline touched a wall."""
+    car_ahead: int
+    """A car whose centre was ahead of the agent's front half (x gap > car_length / 2)."""
+    car_beside: int
+    """A car beside the agent, its front at or ahead of the agent's centre, so a side ray could see it."""
+    car_unseen: int
+    """A car whose front was behind the agent's centre: outside every sensor ray (they span -90 to
+    +90 degrees from the centre), typically a car just passed that the agent cut back in front of."""
+
+
+def collision_kinds(
+    ego: np.ndarray,
+    cars: np.ndarray,
+    car_active: np.ndarray,
+    collision: np.ndarray,
+    length: np.ndarray,
+    *,
+    road_width: float,
+    car_length: float,
+    car_width: float,
+) -> CollisionKinds:
+    """Classify the collisions of a batch: ego (E, T+1, 3), cars (E, T+1, n, 5), car_active
+    (E, T+1, n), collision (E,), length (E,). The car hit is the one whose separating-axis gap to the
+    agent's outline is smallest (`irldrive.sim.geometry.obb_aabb_gap`), not merely the nearest."""
+    # The geometry runs on every episode's terminal state, so that its programs keep one shape (the
+    # batch's, as `collision_sight`'s) whatever the number of collisions; then the collided are kept.
+    rows = np.arange(np.asarray(length).shape[0])
+    last = np.asarray(length)
+    poses = np.asarray(ego)[rows, last]  # (E, 3): each episode's terminal pose
+    all_boxes = np.asarray(cars)[rows, last]  # (E, n, 5)
+    all_active = np.asarray(car_active, bool)[rows, last]  # (E, n)
+    hl, hw = 0.5 * car_length, 0.5 * car_width
+    all_extent = np.asarray(_half_extent_y(poses[:, 2], hl, hw))
+    all_struck, _ = struck_car(poses, all_boxes, all_active, car_length, car_width)
+    hit = np.nonzero(np.asarray(collision))[0]
+    x, y, _ = poses[hit].T  # each (k,): the terminal pose of each collided episode
+    boxes, active, extent, struck = all_boxes[hit], all_active[hit], all_extent[hit], all_struck[hit]
+    wall = (y - extent <= 1e-3) | (y + extent >= road_width - 1e-3) | ~active.any(axis=1)
+    dx = np.zeros_like(x)
+    if boxes.shape[1] > 0:
+        dx = np.take_along_axis(boxes[..., 0], struck[:, None], axis=1)[:, 0] - x
+    ahead = ~wall & car_is_ahead(dx, car_length)
+    beside = ~wall & ~ahead & (dx + hl >= 0.0)
+    return CollisionKinds(
+        wall=int(wall.sum()),
+        car_ahead=int(ahead.sum()),
+        car_beside=int(beside.sum()),
+        car_unseen=int((~wall & ~ahead & ~beside).sum()),
+    )
+
+
+def car_is_ahead(dx: np.ndarray, car_length: float) -> np.ndarray:
+    """Whether a struck car counts as ahead: its centre dx (m, along the road from the agent's centre)
+    ahead of the agent's front half (dx > car_length / 2); otherwise beside (or unseen behind)."""
+    return dx > 0.5 * car_length
+
+
+def struck_car(
+    ego: np.ndarray, cars: np.ndarray, active: np.ndarray, car_length: float, car_width: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The car slot nearest to touching each pose, by separating-axis gap: ego (k, 3) x, y, heading,
+    cars (k, n, 5), active (k, n) -> (slot (k,) int, touches (k,) bool: the gap is not positive, the
+    simulator's own test, `irldrive.sim.core.collided`). With no car slots: slot 0, touches False."""
+    if cars.shape[1] == 0:
+        return np.zeros(ego.shape[0], np.int64), np.zeros(ego.shape[0], bool)
+    hl, hw = 0.5 * car_length, 0.5 * car_width
+    raw = _gap(
+        ego[:, 0:1], ego[:, 1:2], ego[:, 2:3], hl, hw, cars[..., 0], cars[..., 1], hl, hw,
+    )  # fmt: skip
+    gap = np.where(active, np.asarray(raw), np.inf)
+    slot = np.argmin(gap, axis=1)
+    return slot, np.take_along_axis(gap, slot[:, None], axis=1)[:, 0] <= 0.0
+
+
+def batch_collision_kinds(batch: EpisodeBatch, params: SimParams) -> CollisionKinds:
+    """`collision_kinds` of a batch of rollouts in the simulator `params`."""
+    return collision_kinds(
+        np.asarray(batch.ego),
+        np.asarray(batch.cars),
+        np.asarray(batch.car_active),
+        np.asarray(batch.collision),
+        np.asarray(batch.length),
+        road_width=params.road_width,
+        car_length=params.car_length,
+        car_width=params.car_width,
+    )
+
 
 RESPAWN_JUMP = 5.0
 """A car slot whose x moves by more than this between two steps (m) holds a new car (a respawn):
@@ -120,8 +212,8 @@ def car_in_view(
 ) -> jax.Array:
     """Whether one car is the first hit of some ray: ego (..., 3), car_x and car_y (...), distances
     (..., n_sensors) the recorded readings (m) -> (...) bool. The ray-box test is the sensors' own
-    (`geometry.ray_box_distance_dir`); the directions come from heading + angle rather than the
-    sensors' angle-addition formulas, a float32 difference far inside the 1 cm slack."""
+    (`geometry.ray_box_distance_dir`), with directions from heading + angle (float32 differences from
+    the sensors' own directions lie far inside the 1 cm slack)."""
     heading = ego[..., 2:3] + jnp.asarray(params.sensor_angles, jnp.float32)  # (..., n_sensors)
     hl, hw, r = 0.5 * params.car_length, 0.5 * params.car_width, params.sensor_range
     d = ray_box_distance_dir(
