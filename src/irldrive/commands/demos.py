@@ -6,7 +6,7 @@
     irldrive demos show demos/paper.npz [--png PATH]
     irldrive demos check [--episodes 1000] [--seed 0] [--style.FIELD V ...]
 
-The plain form generates (so the issue's `irldrive demos --expert scripted --episodes 90 ...` works),
+The plain form generates (`irldrive demos --expert scripted --episodes 90 ...` works),
 `show` prints a summary of a file and draws its paths to a PNG, and `check` rolls the expert out
 without writing anything and exits 1 unless it never collided and kept to the lane centres.
 With --config the simulator and the demos' defaults (episodes, seed, style) come from an experiment
