@@ -12,7 +12,10 @@ import pytest
 from irldrive.errors import UserError
 from irldrive.experiment import load_experiment
 from irldrive.irl import final_agent, loop
+from irldrive.irl.core import unit_reward
+from irldrive.rl.checkpoint import save_q_network
 from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE
+from irldrive.rl.state import init_train_state
 
 D = 208
 SETS = ["dqn.n_envs=4", "dqn.buffer_size=100", "dqn.learning_starts=20", "dqn.batch_size=8"]
@@ -27,8 +30,8 @@ class FakeTrainer:
 
     def train(self, config, w, params, *, init=None, out_dir=None, resume=False, progress=False):  # type: ignore[no-untyped-def]
         self.calls.append({"config": config, "w": np.asarray(w), "resume": resume, "out_dir": Path(out_dir)})
-        net = loop.init_train_state(config, params).online
-        loop.save_q_network(Path(out_dir) / "q_network.npz", net, config=config, params=params)
+        net = init_train_state(config, params).online
+        save_q_network(Path(out_dir) / "q_network.npz", net, config=config, params=params)
         return type("Result", (), {"q_network": net, "seconds": 0.0})()
 
 
@@ -38,12 +41,12 @@ def _history(config: Any, out: Path, n: int = 3) -> loop.IRLHistory:
     ws = [rng.normal(size=D) for _ in range(n + 1)]
     for i in range(1, n + 1):
         loop.iteration_dir(out, i).mkdir(parents=True)
-        np.save(loop.iteration_dir(out, i) / "weights.npy", loop.unit_reward(ws[i - 1]))
+        np.save(loop.iteration_dir(out, i) / "weights.npy", unit_reward(ws[i - 1]))
     mu_e = np.zeros(D)
     mus = [np.full(D, 0.1 * (n - i)) for i in range(n + 1)]  # mu(n) = mu_E: the closest is the last
     return loop.IRLHistory(
         mu_expert=mu_e, mus=mus, mu_ses=[np.zeros(D)] * (n + 1), ws=ws, ts=[1.0] * (n + 1),
-        mu_bar=None, seconds=[0.0] * (n + 1), collision_rates=[0.0] * (n + 1),
+        method_state=None, seconds=[0.0] * (n + 1), collision_rates=[0.0] * (n + 1),
     )  # fmt: skip
 
 
@@ -54,20 +57,16 @@ def fake(monkeypatch: pytest.MonkeyPatch) -> FakeTrainer:
     return trainer
 
 
-@pytest.mark.parametrize("shift", ["none", "nonnegative"])
-def test_trains_a_fresh_dqn_on_the_final_policys_reward(
-    fake: FakeTrainer, tmp_path: Path, shift: str
-) -> None:
-    config = load_experiment(None, [*SETS, f"irl.reward_shift={shift}"])
+def test_trains_a_fresh_dqn_on_the_final_policys_reward(fake: FakeTrainer, tmp_path: Path) -> None:
+    config = load_experiment(None, SETS)
     history = _history(config, tmp_path)
     final_agent.train_final_agent(config, history, tmp_path, progress=False, log=lambda s: None)
     (call,) = fake.calls
     w3 = np.load(loop.iteration_dir(tmp_path, 3) / "weights.npy")
-    expected = loop.nonnegative_reward(w3, config.sim.n_sensors) if shift == "nonnegative" else w3
-    np.testing.assert_array_equal(call["w"], expected)
+    np.testing.assert_array_equal(call["w"], w3)
     assert call["config"] == config.final.dqn and call["config"].total_steps == 123
     assert not call["resume"] and call["out_dir"] == tmp_path / "final" / "rl"
-    np.testing.assert_array_equal(np.load(tmp_path / "final" / "weights.npy"), w3)  # unshifted, as saved
+    np.testing.assert_array_equal(np.load(tmp_path / "final" / "weights.npy"), w3)
     assert (tmp_path / "q_network.npz").read_bytes() == (
         tmp_path / "final" / "rl" / "q_network.npz"
     ).read_bytes()
@@ -117,8 +116,8 @@ def test_the_agent_is_the_loops_policy_without_retraining_and_missing_until_trai
     with pytest.raises(UserError, match="not trained yet"):
         final_agent.final_agent(config, history, tmp_path)
     plain = load_experiment(None, [*SETS, "final.retrain=false"])
-    net = loop.init_train_state(plain.dqn, plain.sim).online
-    loop.save_q_network(
+    net = init_train_state(plain.dqn, plain.sim).online
+    save_q_network(
         loop.iteration_dir(tmp_path, 3) / "rl" / "q_network.npz", net, config=plain.dqn, params=plain.sim
     )
     ((_, p),) = final_agent.final_agent(plain, history, tmp_path)

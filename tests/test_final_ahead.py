@@ -11,6 +11,7 @@ import pytest
 
 from irldrive.experiment import load_experiment
 from irldrive.irl import final_agent, final_ahead, loop
+from irldrive.irl.core import unit_reward
 
 D = 208
 TINY_DQN = {"n_envs": 4, "buffer_size": 100, "learning_starts": 20, "batch_size": 8, "chunk_steps": 40}
@@ -24,10 +25,10 @@ def _finished_loop(out: Path) -> loop.IRLHistory:
     ws = [rng.normal(size=D) for _ in range(3)]
     for i in (1, 2):
         loop.iteration_dir(out, i).mkdir(parents=True)
-        np.save(loop.iteration_dir(out, i) / "weights.npy", loop.unit_reward(ws[i - 1]))
+        np.save(loop.iteration_dir(out, i) / "weights.npy", unit_reward(ws[i - 1]))
     return loop.IRLHistory(
         mu_expert=np.zeros(D), mus=[np.full(D, 0.1)] * 3, mu_ses=[np.zeros(D)] * 3, ws=ws, ts=[1.0] * 3,
-        mu_bar=None, seconds=[0.0] * 3, collision_rates=[0.0] * 3,
+        method_state=None, seconds=[0.0] * 3, collision_rates=[0.0] * 3,
     )  # fmt: skip
 
 

@@ -1,9 +1,9 @@
-"""The outer loop's control flow with the RL step and the rollouts replaced by scripted stand-ins:
-termination on epsilon, the iteration limit, warm starts, resume after a kill, the final choice."""
+"""The IRL loop: the in-memory core with fake RL steps (termination, the iteration limit, what the RL
+step sees, continuing a history, every registered method), the registry, and the run folder with
+irldrive's DQN on tiny settings (files, a kill and --resume, the same numbers in memory)."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -11,155 +11,211 @@ from typing import Any
 import numpy as np
 import pytest
 
+from irldrive.config import differing_fields, to_dict
 from irldrive.errors import UserError
 from irldrive.experiment import load_experiment
-from irldrive.irl import loop
-from irldrive.irl.updates import projection_update
+from irldrive.experts.generate import scripted_demonstrations
+from irldrive.irl import core, loop
+from irldrive.irl.demos import demonstrations_mu
+from irldrive.irl.methods import REGISTRY, IRLProblem, get_method, method_names
+from irldrive.irl.methods.projection import projection_update
+from irldrive.rl.config import DQNConfig
+from tests.small_configs import TINY_DQN
 
 D = 208
 MU_E = np.zeros(D)
 MU_E[:4] = [0.4, 0.3, 0.2, 0.1]
+MU_0 = 0.5 * np.eye(D)[10]
 
 
-class FakeRL:
-    """Each 'trained' policy has a scripted mu: mu(i) = f mu_E + (1 - f) e_(10+i) / 2 with f = i/4, so
-    the mus are not collinear and mu(4) = mu_E."""
+class ScriptedRL:
+    """A policy is its feature-expectation vector: pi(i) = f mu_E + (1 - f) e_(10+i) / 2 with
+    f = min(1, i / 4), so the mus are not collinear and mu(4) = mu_E."""
 
-    def __init__(self, kill_at: int | None = None) -> None:
-        self.calls: list[dict[str, Any]] = []
-        self.kill_at = kill_at
+    def __init__(self) -> None:
+        self.calls: list[tuple[int, np.ndarray]] = []
 
-    def train(self, config, w, params, *, init=None, out_dir=None, resume=False, progress=False):  # type: ignore[no-untyped-def]
-        i = len(self.calls) + 1
-        if self.kill_at == i:
-            raise KeyboardInterrupt
-        self.calls.append({"w": np.asarray(w), "init": init, "resume": resume})
-        net = loop.init_train_state(config, params).online
-        Path(out_dir).mkdir(parents=True, exist_ok=True)
-        loop.save_q_network(Path(out_dir) / "q_network.npz", net, config=config, params=params)
-        (Path(out_dir) / "learner.txt").write_text(f"learner-{i}")
-        return _Result(state=f"learner-{i}", q_network=i)
-
-    def load_learner(self, out, i, dqn, config):  # type: ignore[no-untyped-def]
-        return (loop.iteration_dir(out, i) / "rl" / "learner.txt").read_text()
-
-    def estimate_mu(self, q, config, iteration):  # type: ignore[no-untyped-def]
-        frac = min(1.0, iteration / 4) if isinstance(q, int) else 0.0
-        mu = frac * MU_E + (1 - frac) * np.eye(D)[10 + (q if isinstance(q, int) else 0)] * 0.5
-        return mu, np.zeros(D), 0.0
+    def __call__(self, i: int, w: np.ndarray) -> np.ndarray:
+        self.calls.append((i, w))
+        f = min(1.0, i / 4)
+        return f * MU_E + (1 - f) * 0.5 * np.eye(D)[10 + i]
 
 
-@dataclasses.dataclass
-class _Result:
-    state: Any
-    q_network: Any
+def exact_mu(policy: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray, float]:
+    return policy, np.zeros(D), 0.0
 
 
-@pytest.fixture
-def fake(monkeypatch: pytest.MonkeyPatch) -> FakeRL:
-    rl = FakeRL()
-    monkeypatch.setattr(loop, "train", rl.train)
-    monkeypatch.setattr(loop, "estimate_mu", rl.estimate_mu)
-    monkeypatch.setattr(loop, "load_learner", rl.load_learner)
-    return rl
+def _learn(rl: Any, method: str = "projection", **kwargs: Any) -> core.IRLResult[np.ndarray]:
+    defaults: dict[str, Any] = {
+        "iterations": 3,
+        "epsilon": 0.0,
+        "initial_policy": MU_0,
+        "log": lambda s: None,
+    }
+    return core.apprenticeship_learning(
+        MU_E,
+        method=get_method(method, IRLProblem(iterations=kwargs.get("iterations", 3))),
+        rl_step=rl,
+        estimate_mu=exact_mu,
+        **{**defaults, **kwargs},
+    )
 
 
-def _config(**irl: Any):  # type: ignore[no-untyped-def]
-    sets = [f"irl.{k}={json.dumps(v)}" for k, v in irl.items()] + ["dqn.n_envs=4", "dqn.buffer_size=100"]
-    sets += ["dqn.learning_starts=20", "dqn.batch_size=8", "dqn.chunk_steps=40", "irl.mu_episodes=2"]
-    return load_experiment(None, [*sets, "final.retrain=false"])  # the loop alone (test_final_agent)
-
-
-def test_runs_the_iteration_limit_with_projection_updates(fake: FakeRL, tmp_path: Path) -> None:
-    h = loop.run_irl(_config(iterations=3, epsilon=0.0), MU_E, tmp_path, progress=False, log=lambda s: None)
-    assert h.done == 3 and len(fake.calls) == 3
-    # w(1) = mu_E - mu(0), and the RL step trains on its unit direction.
-    np.testing.assert_allclose(h.ws[0], MU_E - h.mus[0])
-    np.testing.assert_allclose(fake.calls[0]["w"], h.ws[0] / np.linalg.norm(h.ws[0]), rtol=1e-5)
-    # Later updates are the projection's, and t is non-increasing.
+def test_the_rl_step_gets_unit_rewards_of_the_projections_w() -> None:
+    rl = ScriptedRL()
+    result = _learn(rl)
+    h = result.history
+    assert h.done == 3 and [i for i, _ in rl.calls] == [1, 2, 3]
+    np.testing.assert_array_equal(h.mus[0], MU_0)
+    np.testing.assert_allclose(h.ws[0], MU_E - MU_0)  # w(1) = mu_E - mu(0)
+    for (_, w), w_unscaled in zip(rl.calls, h.ws, strict=False):
+        np.testing.assert_allclose(w, w_unscaled / np.linalg.norm(w_unscaled), rtol=1e-6)
     expected = projection_update(mu_expert=MU_E, mus=h.mus[:2], mu_bar=h.mus[0])
     np.testing.assert_allclose(h.ws[1], expected.w)
-    assert all(a >= b - 1e-12 for a, b in zip(h.ts, h.ts[1:], strict=False))
-    # Warm starts: step 1 from scratch, step i from step i-1's learner.
-    assert fake.calls[0]["init"] is None and fake.calls[1]["init"] == "learner-1"
-    for i in range(1, 4):
-        assert (tmp_path / "iterations" / f"{i:02d}" / "weights.npy").exists()
-    records = [json.loads(x) for x in (tmp_path / "metrics.jsonl").read_text().splitlines()]
-    assert [r["iteration"] for r in records] == [0, 1, 2, 3]
-    assert (tmp_path / "q_network.npz").exists()
+    assert all(a >= b - 1e-12 for a, b in zip(h.ts, h.ts[1:], strict=False))  # t never grows
+    assert sorted(result.policies) == [0, 1, 2, 3]
+    assert core.final_policy(get_method("projection"), h, "last") == {3: 1.0}
 
 
-def test_the_nonnegative_shift_reaches_the_rl_step_but_not_the_saved_weights(
-    fake: FakeRL, tmp_path: Path
+def test_stops_once_t_is_within_epsilon() -> None:
+    rl = ScriptedRL()  # mu(4) = mu_E: t drops to 0 after iteration 4 of at most 10
+    h = _learn(rl, iterations=10, epsilon=1e-9).history
+    assert h.done == 4 and h.ts[-1] <= 1e-9 and len(rl.calls) == 4
+
+
+@pytest.mark.parametrize(("name", "epsilon"), [("projection", 0.05), ("max_margin", 1e-6)])
+def test_the_hull_methods_converge_with_a_best_responding_rl_step(name: str, epsilon: float) -> None:
+    """The RL step returns the best of five fixed policies for its reward; mu_E lies inside their hull.
+    The projection closes t = 0.44 to within 0.05, max-margin finds the hull exactly, and the final
+    mixture's mu lies within epsilon of mu_E."""
+    rng = np.random.default_rng(0)
+    policies = [rng.dirichlet(np.ones(6)) for _ in range(5)]
+    mu_e = 0.3 * policies[0] + 0.5 * policies[2] + 0.2 * policies[4]
+
+    def best_response(i: int, w: np.ndarray) -> np.ndarray:
+        return policies[int(np.argmax([w @ mu for mu in policies]))]
+
+    method = get_method(name)
+    h = core.apprenticeship_learning(
+        mu_e,
+        method=method,
+        rl_step=best_response,
+        estimate_mu=lambda policy, i: (policy, np.zeros(6), 0.0),
+        iterations=20,
+        epsilon=epsilon,
+        initial_policy=policies[1],
+        log=lambda s: None,
+    ).history
+    assert h.ts[-1] <= epsilon < h.ts[0] and h.done < 20
+    mixture = core.final_policy(method, h, "mixture")
+    mixed = sum(p * h.mus[i] for i, p in mixture.items())
+    assert np.linalg.norm(mu_e - mixed) <= epsilon + 1e-6
+
+
+def test_a_history_continues_as_if_never_stopped() -> None:
+    whole = _learn(ScriptedRL(), iterations=4).history
+    first = _learn(ScriptedRL(), iterations=2)
+    rest = _learn(ScriptedRL(), iterations=4, history=first.history, initial_policy=None)
+    assert sorted(rest.policies) == [3, 4]  # only what this call ran
+    np.testing.assert_array_equal(np.stack(rest.history.ws), np.stack(whole.ws))
+    np.testing.assert_array_equal(rest.history.method_state, whole.method_state)
+    with pytest.raises(ValueError, match="another mu_expert"):
+        core.apprenticeship_learning(
+            MU_E + 0.1, method=get_method("projection"), rl_step=ScriptedRL(), estimate_mu=exact_mu,
+            iterations=4, epsilon=0.0, history=first.history,
+        )  # fmt: skip
+    with pytest.raises(ValueError, match="initial_policy"):
+        _learn(ScriptedRL(), initial_policy=None)
+
+
+def test_on_iteration_sees_each_iteration_and_the_history_round_trips(tmp_path: Path) -> None:
+    seen: list[int] = []
+    h = _learn(ScriptedRL(), on_iteration=lambda h: seen.append(h.done)).history
+    assert seen == [0, 1, 2, 3]
+    h.save(tmp_path / "h.npz")
+    back = core.IRLHistory.load(str(tmp_path / "h.npz"))
+    np.testing.assert_array_equal(np.stack(back.ws), np.stack(h.ws))
+    np.testing.assert_array_equal(back.method_state, h.method_state)
+    assert back.ts == h.ts and back.done == 3
+    (tmp_path / "bad.npz").write_text("no")
+    with pytest.raises(UserError, match=r"bad\.npz: not a readable IRL state"):
+        core.IRLHistory.load(tmp_path / "bad.npz")
+
+
+@pytest.mark.parametrize("name", method_names())
+def test_every_registered_method_runs_in_the_core(name: str) -> None:
+    method = get_method(name, IRLProblem(iterations=3))
+    assert method.name == name and method.label
+    result = _learn(ScriptedRL(), method=name)
+    h = result.history
+    assert h.done == 3 and all(np.isfinite(w).all() and np.linalg.norm(w) > 0 for w in h.ws)
+    choice = core.final_policy(method, h, "last")
+    assert set(choice) <= {1, 2, 3} and sum(choice.values()) == pytest.approx(1.0)
+    assert method.has_single_reward("last") == (len(choice) == 1)
+
+
+def test_the_registry_knows_the_three_methods_and_names_them_on_a_typo() -> None:
+    assert method_names() == ("projection", "max_margin", "mwal") == tuple(REGISTRY)
+    with pytest.raises(UserError) as err:
+        get_method("foo")
+    assert str(err.value) == "unknown IRL method 'foo' (known: max_margin, mwal, projection)"
+
+
+def test_the_final_policy_needs_a_trained_policy() -> None:
+    h = _learn(ScriptedRL(), iterations=0).history
+    assert h.done == 0
+    with pytest.raises(UserError, match="no trained policy"):
+        core.final_policy(get_method("projection"), h)
+
+
+# The run folder and the in-memory helper with irldrive's DQN, on tiny settings.
+
+TINY = [f"dqn.{k}={json.dumps(to_dict(TINY_DQN)[k])}" for k in differing_fields(TINY_DQN, DQNConfig())]
+TINY = [s for s in TINY if not s.startswith("dqn.total_steps=")]  # the loop sets it: irl.rl_iterations
+TINY += ["dqn.validation_episodes=4", "sim.max_steps=60", "irl.iterations=2", "irl.rl_iterations=50"]
+TINY += ["irl.mu_episodes=4", "final.retrain=false"]
+
+
+@pytest.fixture(scope="module")
+def tiny() -> tuple[Any, np.ndarray]:
+    """The README's example: scripted demonstrations -> mu_E, on tiny settings."""
+    config = load_experiment(None, TINY)
+    demos = scripted_demonstrations(config.demos.expert, config.sim, episodes=4, seed=0)
+    return config, demonstrations_mu(demos, config)
+
+
+def test_a_killed_run_resumes_to_the_same_numbers_as_in_memory(
+    tiny: tuple[Any, np.ndarray], tmp_path: Path
 ) -> None:
-    config = _config(iterations=1, epsilon=0.0, reward_shift="nonnegative")
-    loop.run_irl(config, MU_E, tmp_path, progress=False, log=lambda s: None)
-    saved = np.load(loop.iteration_dir(tmp_path, 1) / "weights.npy")
-    trained = fake.calls[0]["w"]
-    np.testing.assert_allclose(trained, loop.nonnegative_reward(saved, config.sim.n_sensors))
-    assert trained.min() >= 0 and saved.min() < 0
+    config, mu_e = tiny
+    assert loop.rl_step_dqn(config).total_steps == 50 * config.dqn.n_envs
+    memory = loop.irl_in_memory(config, mu_e, log=lambda s: None)
+    assert memory.history.done == 2 and sorted(memory.policies) == [0, 1, 2]
 
+    def kill_before_step_2(message: str) -> None:
+        if message.startswith("iteration 2: training"):
+            raise KeyboardInterrupt
 
-def test_terminates_once_t_is_within_epsilon(fake: FakeRL, tmp_path: Path) -> None:
-    # mu(4) = mu_E exactly, so t drops to 0 after iteration 4 of at most 10.
-    h = loop.run_irl(_config(iterations=10, epsilon=1e-9), MU_E, tmp_path, progress=False, log=lambda s: None)
-    assert h.done == 4 and h.ts[-1] <= 1e-9 and len(fake.calls) == 4
-
-
-def test_resume_after_a_kill_continues_where_it_stopped(
-    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
-) -> None:
-    killed = FakeRL(kill_at=3)
-    monkeypatch.setattr(loop, "train", killed.train)
-    monkeypatch.setattr(loop, "estimate_mu", killed.estimate_mu)
-    monkeypatch.setattr(loop, "load_learner", killed.load_learner)
-    config = _config(iterations=4, epsilon=0.0)
+    out = tmp_path / "run"
     with pytest.raises(KeyboardInterrupt):
-        loop.run_irl(config, MU_E, tmp_path, progress=False, log=lambda s: None)
-    assert loop.IRLHistory.load(tmp_path / loop.STATE_FILE).done == 2
+        loop.run_irl(config, mu_e, str(out), progress=False, log=kill_before_step_2)
+    assert loop.IRLHistory.load(out / loop.STATE_FILE).done == 1
     with pytest.raises(UserError, match="--resume"):
-        loop.run_irl(config, MU_E, tmp_path, progress=False, log=lambda s: None)
-    fresh = FakeRL()
-    fresh.calls = [{}, {}]  # the scripted mu sequence continues at iteration 3
-    monkeypatch.setattr(loop, "train", fresh.train)
-    h = loop.run_irl(config, MU_E, tmp_path, resume=True, progress=False, log=lambda s: None)
-    assert h.done == 4 and len(fresh.calls) == 4
-    reference = FakeRL()
-    monkeypatch.setattr(loop, "train", reference.train)
-    h_ref = loop.run_irl(config, MU_E, tmp_path / "ref", progress=False, log=lambda s: None)
-    np.testing.assert_allclose(np.stack(h.ws), np.stack(h_ref.ws))
-    # A resumed run's warm start comes from the checkpoint of the previous iteration's learner.
-    assert fresh.calls[2]["init"] == "learner-2" and fresh.calls[3]["init"] == "learner-3"
-
-
-def test_resume_refuses_other_demonstrations(fake: FakeRL, tmp_path: Path) -> None:
-    config = _config(iterations=1, epsilon=0.0)
-    loop.run_irl(config, MU_E, tmp_path, progress=False, log=lambda s: None)
+        loop.run_irl(config, mu_e, out, progress=False, log=lambda s: None)
     with pytest.raises(UserError, match="other demonstrations"):
-        loop.run_irl(config, MU_E + 0.01, tmp_path, resume=True, progress=False, log=lambda s: None)
+        loop.run_irl(config, mu_e + 0.01, out, resume=True, progress=False, log=lambda s: None)
+    # RL step 2 warm-starts from step 1's checkpoint: the numbers of an uninterrupted run
+    h = loop.run_irl(config, mu_e, out, resume=True, progress=False, log=lambda s: None)
+    np.testing.assert_array_equal(np.stack(h.ws), np.stack(memory.history.ws))
+    np.testing.assert_array_equal(np.stack(h.mus), np.stack(memory.history.mus))
 
-
-@pytest.mark.parametrize(("rule", "expected"), [("last", {3: 1.0}), ("closest", {3: 1.0})])
-def test_final_choice(fake: FakeRL, tmp_path: Path, rule: str, expected: dict[int, float]) -> None:
-    config = _config(iterations=3, epsilon=0.0, final_policy=rule)
-    h = loop.run_irl(config, MU_E, tmp_path, progress=False, log=lambda s: None)
-    assert loop.final_choice(config, h) == expected
-
-
-def test_mixture_choice_is_a_distribution_over_trained_policies(fake: FakeRL, tmp_path: Path) -> None:
-    config = _config(iterations=2, epsilon=0.0, final_policy="mixture")
-    h = loop.run_irl(config, MU_E, tmp_path, progress=False, log=lambda s: None)
-    choice = loop.final_choice(config, h)
-    assert set(choice) <= {1, 2} and sum(choice.values()) == pytest.approx(1.0)
-
-
-@pytest.mark.parametrize("method", ["max_margin", "mwal"])
-def test_other_methods_run_in_the_same_loop(fake: FakeRL, tmp_path: Path, method: str) -> None:
-    config = _config(iterations=3, epsilon=0.0, method=method)
-    h = loop.run_irl(config, MU_E, tmp_path, progress=False, log=lambda s: None)
-    assert h.done == 3 and len(fake.calls) == 3
-    assert all(np.isfinite(w).all() and np.linalg.norm(w) > 0 for w in h.ws)
-    if method == "mwal":
-        assert loop.final_choice(config, h) == pytest.approx({1: 1 / 3, 2: 1 / 3, 3: 1 / 3})
-    else:
-        assert all(a >= b - 1e-9 for a, b in zip(h.ts, h.ts[1:], strict=False))  # the hull only grows
+    for i in (1, 2):
+        w = np.load(loop.iteration_dir(out, i) / "weights.npy")
+        np.testing.assert_allclose(np.linalg.norm(w), 1.0, rtol=1e-6)
+        assert (loop.iteration_dir(out, i) / "rl" / "q_network.npz").exists()
+    records = [json.loads(x) for x in (out / loop.METRICS_FILE).read_text().splitlines()]
+    assert [r["iteration"] for r in records] == [0, 1, 2]
+    assert loop.final_choice(config, h) == {2: 1.0}
+    assert (out / "q_network.npz").read_bytes() == (
+        loop.iteration_dir(out, 2) / "rl" / "q_network.npz"
+    ).read_bytes()

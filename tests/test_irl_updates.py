@@ -1,4 +1,5 @@
-"""The weight updates on small problems with answers worked out by hand."""
+"""The projection and max-margin methods and the hull's final-policy rules, on small problems with
+answers worked out by hand."""
 
 from __future__ import annotations
 
@@ -8,15 +9,11 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from irldrive.irl.updates import (
-    closest_policy,
-    max_margin_update,
-    nearest_mixture,
-    nonnegative_reward,
-    projection_step,
-    projection_update,
-    unit_reward,
-)
+from irldrive.irl.core import unit_reward
+from irldrive.irl.methods import MaxMargin, Projection
+from irldrive.irl.methods.base import closest_policy, hull_final_policy, nearest_mixture
+from irldrive.irl.methods.max_margin import max_margin_update
+from irldrive.irl.methods.projection import projection_step, projection_update
 
 
 def test_projection_on_a_hand_computed_2d_example() -> None:
@@ -32,6 +29,15 @@ def test_first_update_is_mu_e_minus_mu_0_and_t_is_its_norm() -> None:
     up = projection_update(mu_expert=np.array([3.0, 4.0]), mus=[np.zeros(2)], mu_bar=None)
     np.testing.assert_allclose(up.w, [3.0, 4.0])
     assert up.t == pytest.approx(5.0)
+
+
+def test_the_projection_method_carries_mu_bar_as_its_state() -> None:
+    mu_e, method = np.array([1.0, 1.0]), Projection()
+    first = method.update(mu_expert=mu_e, mus=[np.zeros(2)], state=None)
+    np.testing.assert_array_equal(first.state, np.zeros(2))  # mu_bar(0) = mu(0)
+    second = method.update(mu_expert=mu_e, mus=[np.zeros(2), np.array([2.0, 0.0])], state=first.state)
+    np.testing.assert_allclose(second.state, [1.0, 0.0])
+    np.testing.assert_allclose(second.w, [0.0, 1.0])
 
 
 def test_projection_reaches_the_expert_when_a_policy_matches_it() -> None:
@@ -54,10 +60,11 @@ def test_projection_never_moves_away_from_the_expert(mu_bar: np.ndarray, mu_new:
 def test_max_margin_on_a_toy_problem_with_a_known_answer() -> None:
     # mu_E at the origin, policies at (1, 0) and (0, 1): the hull's nearest point is (0.5, 0.5).
     up = max_margin_update(mu_expert=np.zeros(2), mus=[np.array([1.0, 0.0]), np.array([0.0, 1.0])])
-    np.testing.assert_allclose(up.mu_bar, [0.5, 0.5], atol=1e-6)
+    np.testing.assert_allclose(-up.w, [0.5, 0.5], atol=1e-6)  # w = mu_E - the hull point
     assert up.t == pytest.approx(np.sqrt(0.5), abs=1e-6)
     # The max-margin direction: min_j w·(mu_E - mu_j) over unit w is maximal at -(1, 1)/sqrt(2).
     np.testing.assert_allclose(unit_reward(up.w), -np.ones(2) / np.sqrt(2), atol=1e-5)
+    assert MaxMargin().update(mu_expert=np.zeros(2), mus=[np.eye(2)[0], np.eye(2)[1]], state=None).t == up.t
 
 
 def test_max_margin_inside_the_hull_has_zero_margin() -> None:
@@ -86,16 +93,15 @@ def test_mixture_weights_and_closest_policy() -> None:
     assert closest_policy(mu_expert=np.array([0.9, 0.0]), mus=[np.zeros(2), np.array([1.0, 0.0])]) == 1
 
 
-@given(
-    w=arrays(np.float64, (13 * 16,), elements=st.floats(-1, 1)),
-    bins=arrays(np.int64, (5, 13), elements=st.integers(0, 15)),
-)
-def test_the_nonnegative_shift_lowers_every_states_reward_by_one_constant(
-    w: np.ndarray, bins: np.ndarray
-) -> None:
-    shifted = nonnegative_reward(w, 13).astype(np.float64)
-    blocks = shifted.reshape(13, 16)
-    assert blocks.min() >= 0 and np.allclose(blocks.min(axis=1), 0.0)
-    index = np.arange(13) * 16 + bins  # (5, 13): the active feature of each sensor in 5 states
-    gap = w[index].sum(axis=1) - shifted[index].sum(axis=1)
-    np.testing.assert_allclose(gap, w.reshape(13, 16).min(axis=1).sum(), atol=1e-5)
+def test_the_hull_final_policies_leave_out_pi_0() -> None:
+    # mu(0) = mu_E would be the closest, but pi(0) is random: it never counts.
+    mu_e = np.array([0.25, 0.0])
+    mus = [mu_e.copy(), np.zeros(2), np.array([1.0, 0.0]), np.array([0.0, 1.0])]
+    assert hull_final_policy(mu_expert=mu_e, mus=mus, choice="last") == {3: 1.0}
+    assert hull_final_policy(mu_expert=mu_e, mus=mus, choice="closest") == {1: 1.0}
+    mixture = hull_final_policy(mu_expert=mu_e, mus=mus, choice="mixture")
+    assert set(mixture) == {1, 2} and mixture[1] == pytest.approx(0.75, abs=1e-6)
+    with pytest.raises(ValueError, match="known: last, closest, mixture"):
+        hull_final_policy(mu_expert=mu_e, mus=mus, choice="best")
+    for method in (Projection(), MaxMargin()):
+        assert method.has_single_reward("last") and not method.has_single_reward("mixture")

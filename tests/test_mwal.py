@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from irldrive.irl.mwal import (
+from irldrive.irl.methods import MWAL, IRLProblem
+from irldrive.irl.methods.mwal import (
     complemented,
     game_value,
     game_weights,
@@ -61,7 +62,6 @@ def test_first_round_is_uniform_a_constant_reward() -> None:
     mu0 = _mu(0.2, 0.5, 0.5)
     update = mwal_update(mu_expert=mu_e, mus=[mu0], gamma=0.99, n_iterations=10, n_sensors=N_SENSORS)
     assert np.allclose(update.w, update.w[0]) and update.w[0] > 0
-    np.testing.assert_allclose(update.mu_bar, mu0)
     assert update.t == pytest.approx(np.linalg.norm(mu_e - mu0))
 
 
@@ -114,6 +114,21 @@ def test_mixture_is_uniform_over_the_rounds() -> None:
     assert mwal_mixture(4) == {1: 0.25, 2: 0.25, 3: 0.25, 4: 0.25}
     with pytest.raises(ValueError):
         mwal_mixture(0)
+    method = MWAL(IRLProblem(iterations=4, n_sensors=N_SENSORS))
+    mus = [_mu(1.0, 0.5, 0.5)] * 4  # mu(0) and three rounds
+    for choice in ("last", "closest", "mixture"):  # MWAL's final policy is always its mixture
+        assert method.final_policy(mu_expert=mus[0], mus=mus, choice=choice) == mwal_mixture(3)
+        assert not method.has_single_reward(choice)
+
+
+def test_the_method_plays_the_games_rounds_after_mu_0() -> None:
+    """MWAL's method object: T and the sensors from its IRLProblem; t is the mixture's distance."""
+    mu_e, mu0, r1, r2 = _mu(1.0, 0.3, 0.7), _mu(0.2, 0.5, 0.5), _mu(1.0, 0.1, 0.9), _mu(1.0, 0.5, 0.5)
+    method = MWAL(IRLProblem(iterations=7, gamma=0.9, n_sensors=N_SENSORS))
+    up = method.update(mu_expert=mu_e, mus=[mu0, r1, r2], state=None)
+    direct = mwal_update(mu_expert=mu_e, mus=[mu0, r1, r2], gamma=0.9, n_iterations=7, n_sensors=N_SENSORS)
+    np.testing.assert_array_equal(up.w, direct.w)
+    assert up.t == pytest.approx(np.linalg.norm(mu_e - (r1 + r2) / 2)) and up.state is None
 
 
 def test_rejects_unnormalised_feature_expectations() -> None:

@@ -23,10 +23,11 @@ from rich.table import Table
 
 from irldrive.commands.common import add_config_arguments
 from irldrive.errors import UserError
-from irldrive.groundtruth.benchmark import METHODS, TRAFFIC, TRUE_REWARD, Benchmark, aggregate, plan
+from irldrive.groundtruth.benchmark import BC, METHODS, TRAFFIC, TRUE_REWARD, Benchmark, aggregate, plan
 from irldrive.groundtruth.catalog import resolve_reward, shipped_rewards
 from irldrive.groundtruth.settings import QUICK_DEMOS, QUICK_SEEDS, load_config
 from irldrive.io import atomic_write_text
+from irldrive.irl.methods import get_method, method_names
 from irldrive.render.drawing import new_figure, save_figure
 
 DEFAULT_DEMOS = "1,3,10,30,90"
@@ -35,14 +36,12 @@ TABLE_FILE = "table.md"
 RESULTS_FILE = "results.json"
 FIGURE_FILE = "score_vs_demos.png"
 METHOD_LABELS = {
-    "bc": "BC",
-    "projection": "projection",
-    "max_margin": "max-margin",
-    "mwal": "MWAL",
-    "true_reward": "DQN on w*",
+    BC: "BC",
+    **{name: get_method(name).label for name in method_names()},
+    TRUE_REWARD: "DQN on w*",
 }
 """Short names for tables (BC: behaviour cloning; DQN on w*: the true-reward reference)."""
-LEGEND_LABELS = {**METHOD_LABELS, "bc": "behaviour cloning", "true_reward": "DQN on w* (IRL's RL budget)"}
+LEGEND_LABELS = {**METHOD_LABELS, BC: "behaviour cloning", TRUE_REWARD: "DQN on w* (IRL's RL budget)"}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -307,9 +306,7 @@ def figure(
     fig, axes = new_figure(ncols=2, figsize=(9.0, 3.4))
     demos = sorted({r["demos"] for r in rows if r["method"] != TRUE_REWARD})
     log_x = len(demos) > 1 and demos[-1] / demos[0] >= 10
-    colours = dict(
-        zip(METHODS, ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple"), strict=True)
-    )
+    colours = {method: f"C{j % 10}" for j, method in enumerate(METHODS)}  # matplotlib's colour cycle
     for ax, traffic in zip(axes, TRAFFIC, strict=True):
         prefix = "" if traffic == "normal" else f"{traffic}_"
         points = [r[traffic]["score"] for r in runs if r[traffic]["score"] is not None]

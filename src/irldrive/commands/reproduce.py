@@ -112,7 +112,7 @@ def _stages(
     )
     mu_e = expert_feature_expectations(demos, config)
     try:
-        history = run_irl(config, mu_e, out, resume=resume, progress=progress, on_rl_step=ahead.on_rl_step)
+        history = run_irl(config, mu_e, out, resume=resume, progress=progress)
         clock.lap("IRL")
         if ahead.started:
             return _evaluation_beside_final_agent(config, out, history, ahead, clock, progress=progress)

@@ -6,8 +6,9 @@ Protocol, for a reward w* (`catalog.resolve_reward`):
     seed s      demonstrations: the expert's greedy policy on random roads drawn from demos.seed + s
                 (`demonstrations`); the first n of them are the data of every method at n
                 demonstrations (nested sets, so a larger n only adds data)
-    learn       bc: `baselines.bc.train_bc` on their (phi, action) pairs; projection / max_margin /
-                mwal: `irl.loop.run_irl` with mu_E of the n demonstrations, irl.seed + s, dqn.seed + s
+    learn       bc: `baselines.bc.train_bc` on their (phi, action) pairs; every IRL method of the
+                registry (`irl.methods`): `irl.loop.run_irl` with mu_E of the n demonstrations,
+                irl.seed + s, dqn.seed + s
     reference   true_reward: no demonstrations (demos = 0, once per seed): the IRL step's DQN trained
                 on w* itself for the IRL loop's whole RL budget (irl.iterations x irl.rl_iterations
                 iterations, one session, dqn.seed + s). What an IRL method could reach if it recovered
@@ -62,7 +63,8 @@ from irldrive.groundtruth.settings import BenchmarkConfig
 from irldrive.groundtruth.traffic import harder_traffic
 from irldrive.io import atomic_write_text
 from irldrive.irl.final_agent import loop_agent
-from irldrive.irl.loop import final_choice, run_irl
+from irldrive.irl.loop import final_choice, rl_step_dqn, run_irl
+from irldrive.irl.methods import method_names
 from irldrive.rl.network import QNetwork
 from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE, rollout_greedy
 from irldrive.rl.session import train
@@ -70,11 +72,13 @@ from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch
 from irldrive.sim.scenarios import random_scenarios
 
-METHODS = ("bc", "projection", "max_margin", "mwal", "true_reward")
-"""Every method, in the order tables list them."""
-IRL_METHODS = ("projection", "max_margin", "mwal")
+BC = "bc"
+"""Behaviour cloning: the baseline that learns without a reward."""
 TRUE_REWARD = "true_reward"
 """The reference that learns from w* instead of demonstrations (its rows have demos = 0)."""
+METHODS = (BC, *method_names(), TRUE_REWARD)
+"""Every method, in the order tables list them: the two of the benchmark's own and every registered
+IRL method between them."""
 TRAFFIC = ("normal", "harder")
 """The held-out traffic settings: the demonstrations' own, and `traffic.harder_traffic`."""
 SETTINGS_FILE = "benchmark.json"
@@ -300,7 +304,7 @@ class Benchmark:
         self, key: RunKey, batch: EpisodeBatch, say: Callable[[str], None]
     ) -> tuple[Agent | Mixture, float, dict[str, Any]]:
         cfg, params = self.config, self.config.sim
-        if key.method == "bc":
+        if key.method == BC:
             source = {"expert": "dqn", "reward": self.reward_name}
             demos = Trajectories.from_episode_batch(batch, params, source, self.config.demos.seed + key.seed)
             pairs = int((demos.actions >= 0).sum())
@@ -319,7 +323,8 @@ class Benchmark:
             return net, time.perf_counter() - t0, {}
         if key.method == TRUE_REWARD:
             iterations = cfg.irl.iterations * cfg.irl.rl_iterations
-            dqn = replace(cfg.dqn, seed=cfg.dqn.seed + key.seed, total_steps=iterations * cfg.dqn.n_envs)
+            step = rl_step_dqn(cfg)  # one RL step of the loop; the reference gets all of them in one
+            dqn = replace(step, seed=step.seed + key.seed, total_steps=cfg.irl.iterations * step.total_steps)
             say(f"DQN on w* for {iterations} iterations ({dqn.total_steps:,} env steps)")
             rl_dir = self.run_dir(key) / "rl"
             killed = (rl_dir / CHECKPOINT_DIR / CHECKPOINT_FILE).exists()  # continue where it stopped
@@ -329,7 +334,7 @@ class Benchmark:
         mu_e, _ = feature_expectations_from_batch(
             batch, gamma=cfg.dqn.gamma, n_bins=params.n_bins, absorbing=cfg.dqn.absorbing_collisions
         )
-        method: Any = key.method  # one of IRL_METHODS (parse_methods checked it)
+        method: Any = key.method  # a registered name (parse_methods checked it)
         irl_config = replace(
             cfg,
             irl=replace(cfg.irl, method=method, seed=cfg.irl.seed + key.seed),

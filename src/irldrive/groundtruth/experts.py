@@ -41,7 +41,7 @@ from irldrive.config import to_dict
 from irldrive.errors import UserError
 from irldrive.groundtruth.score import evaluate
 from irldrive.io import atomic_write_bytes, atomic_write_text
-from irldrive.irl.updates import unit_reward
+from irldrive.irl.core import unit_reward
 from irldrive.rewards import check_weights
 from irldrive.rl.checkpoint import load_q_network
 from irldrive.rl.config import DQNConfig

@@ -1,4 +1,4 @@
-"""mu_E: the expert's feature expectations from a demonstrations file, checked against the config."""
+"""mu_E: the expert's feature expectations from demonstrations, checked against the config."""
 
 from __future__ import annotations
 
@@ -12,20 +12,26 @@ from irldrive.errors import UserError
 from irldrive.experiment import ExperimentConfig
 
 
-def expert_feature_expectations(path: Path, config: ExperimentConfig) -> np.ndarray:
-    """(n_features,) float64 mu_E of the demonstrations in `path`, discounted with dqn.gamma.
+def demonstrations_mu(
+    demos: Trajectories, config: ExperimentConfig, *, source: str = "demonstrations"
+) -> np.ndarray:
+    """(n_features,) float64 mu_E of the demonstrations, discounted with dqn.gamma as the loop's mus.
 
-    Refuses (before any training) a file whose simulator parameters differ from the config's: features
-    binned with other sensors or bins would make mu_E meaningless."""
-    if not Path(path).exists():
-        raise UserError(f"{path}: no such demonstrations file (make one with `irldrive demos`)")
-    demos = Trajectories.load(path)
+    Refuses demonstrations whose simulator parameters differ from the config's [sim] (UserError naming
+    `source`): features binned with other sensors or bins would make mu_E meaningless."""
     if demos.params != config.sim:
         theirs, ours = demos.params.to_dict(), config.sim.to_dict()
         diff = [k for k in ours if theirs.get(k) != ours[k]]
         raise UserError(
-            f"{path}: recorded with other simulator parameters than the config's [sim] "
+            f"{source}: recorded with other simulator parameters than the config's [sim] "
             f"({', '.join(f'{k}: {theirs.get(k)!r} vs {ours[k]!r}' for k in diff)})"
         )
     mu, _ = feature_expectations(demos, gamma=config.dqn.gamma, absorbing=config.dqn.absorbing_collisions)
     return np.asarray(mu, np.float64)
+
+
+def expert_feature_expectations(path: Path | str, config: ExperimentConfig) -> np.ndarray:
+    """`demonstrations_mu` of the demonstrations file `path` (checked before any training)."""
+    if not Path(path).exists():
+        raise UserError(f"{path}: no such demonstrations file (make one with `irldrive demos`)")
+    return demonstrations_mu(Trajectories.load(path), config, source=str(path))

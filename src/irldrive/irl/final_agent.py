@@ -4,7 +4,7 @@ The paper evaluates "the DQN [trained] using the rewards computed by the final w
 so the experiment trains one more DQN, fresh and with `irldrive train`'s full budget and defaults
 but twice its step size (`final.dqn`, `irldrive.experiment.FINAL_DQN`), on the reward of
 the loop's final policy: w(N) of the last RL step for `irl.final_policy = "last"` (of the chosen one
-for `"closest"`), scaled to unit norm and shifted as the loop's RL steps were (`irl.reward_shift`).
+for `"closest"`), scaled to unit norm as the loop's RL steps saw it.
 The weights figure, the loop's final policy and this agent thus share one reward; the loop's policy
 is evaluated beside it (`loop_agent`).
 
@@ -39,7 +39,6 @@ from irldrive.errors import UserError
 from irldrive.experiment import ExperimentConfig
 from irldrive.io import atomic_save_npy
 from irldrive.irl.loop import IRLHistory, final_choice, iteration_dir, load_iteration_network
-from irldrive.irl.updates import nonnegative_reward
 from irldrive.rl.checkpoint import load_q_network, save_q_network
 from irldrive.rl.network import QNetwork
 from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE, Q_NETWORK_FILE
@@ -99,13 +98,12 @@ def train_final_session(
     w = np.load(iteration_dir(out, i) / "weights.npy")
     dqn, params = config.final.dqn, config.sim
     atomic_save_npy(rl_dir.parent / "weights.npy", w)
-    reward = nonnegative_reward(w, params.n_sensors) if config.irl.reward_shift == "nonnegative" else w
     resume = (rl_dir / CHECKPOINT_DIR / CHECKPOINT_FILE).exists()
     what = "continuing its DQN session from its checkpoint" if resume else "training a fresh DQN"
     log(f"final agent: {what} on r = w({i})·phi for {dqn.total_steps:,} env steps")
     if not resume and rl_dir.exists():
         shutil.rmtree(rl_dir)  # killed before its first checkpoint: nothing worth keeping
-    result = train(dqn, reward, params, out_dir=rl_dir, resume=resume, progress=progress)
+    result = train(dqn, w, params, out_dir=rl_dir, resume=resume, progress=progress)
     log(f"final agent: trained in {result.seconds:.1f} s")
     return result.q_network
 

@@ -1,0 +1,188 @@
+"""The outer loop of apprenticeship learning in memory (the paper's Algorithm 1, any IRL method).
+
+    mu(0) <- estimate_mu(pi(0), 0);  w(1), t(1) <- method.update(mu_E, [mu(0)])
+    for i = 1 .. iterations, while t(i) > epsilon:
+        pi(i) <- rl_step(i, w(i) / ||w(i)||)          the RL step sees the direction only (||w|| <= 1)
+        mu(i), its standard error, collision rate <- estimate_mu(pi(i), i)
+        w(i+1), t(i+1) <- method.update(mu_E, mu(0..i))
+
+The RL step and the mu estimator are functions, a policy any object they agree on: no files and no
+JAX here. `irldrive.irl.loop` runs it with irldrive's DQN, in memory or in a resumable run folder.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Generic, TypeVar
+
+import numpy as np
+
+from irldrive.errors import UserError
+from irldrive.io import atomic_save_npz
+from irldrive.irl.methods.base import IRLMethod
+
+P = TypeVar("P")
+"""A policy: whatever the RL step returns and the mu estimator rolls out."""
+
+RLStep = Callable[[int, np.ndarray], P]
+"""(i, w) -> pi(i): a policy for the reward w·phi, w (d,) of unit norm."""
+MuEstimator = Callable[[P, int], tuple[np.ndarray, np.ndarray, float]]
+"""(policy, i) -> (mu (d,), its standard error (d,), the share of its rollouts that collided)."""
+
+
+def unit_reward(w: np.ndarray) -> np.ndarray:
+    """(d,) float32 w scaled to ||w||_2 = 1 (the paper's constraint ||w|| <= 1): the optimal policy
+    depends only on the direction of w. A zero w stays zero."""
+    n = float(np.linalg.norm(w))
+    return (w / n if n > 0 else w).astype(np.float32)
+
+
+@dataclasses.dataclass
+class IRLHistory:
+    """What the loop has learned so far (float64 arrays; k = iterations done + 1)."""
+
+    mu_expert: np.ndarray
+    """(d,) the expert's feature expectations."""
+    mus: list[np.ndarray]
+    """mu(0..k-1), each (d,)."""
+    mu_ses: list[np.ndarray]
+    """Their standard errors over rollout episodes, each (d,)."""
+    ws: list[np.ndarray]
+    """w(1..k), unscaled: RL step i trains on ws[i-1] / ||ws[i-1]||; ws[k-1] is the next one."""
+    ts: list[float]
+    """t(1..k), the method's margins."""
+    method_state: np.ndarray | None
+    """The method's state after the last update (projection: mu_bar), or None."""
+    seconds: list[float]
+    """Wall time of each iteration (s; iteration 0: estimating mu(0))."""
+    collision_rates: list[float]
+    """Share of the mu rollouts of pi(i) that ended in a collision."""
+
+    @property
+    def done(self) -> int:
+        """IRL iterations (RL steps) completed."""
+        return len(self.mus) - 1
+
+    def save(self, path: Path | str) -> None:
+        """Write the history as one .npz (atomically)."""
+        state = self.method_state
+        atomic_save_npz(
+            Path(path),
+            {
+                "mu_expert": self.mu_expert,
+                "mus": np.stack(self.mus),
+                "mu_ses": np.stack(self.mu_ses),
+                "ws": np.stack(self.ws),
+                "ts": np.asarray(self.ts),
+                "method_state": np.full_like(self.mu_expert, np.nan) if state is None else state,
+                "seconds": np.asarray(self.seconds),
+                "collision_rates": np.asarray(self.collision_rates),
+            },
+        )
+
+    @classmethod
+    def load(cls, path: Path | str) -> IRLHistory:
+        """The history `save` wrote; UserError naming the file if it is not one."""
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                d = {k: z[k] for k in z.files}
+            state = d["method_state"] if "method_state" in d else d["mu_bar"]  # older runs: "mu_bar"
+            return cls(
+                mu_expert=d["mu_expert"],
+                mus=list(d["mus"]),
+                mu_ses=list(d["mu_ses"]),
+                ws=list(d["ws"]),
+                ts=[float(t) for t in d["ts"]],
+                method_state=None if np.all(np.isnan(state)) else state,
+                seconds=[float(s) for s in d["seconds"]],
+                collision_rates=[float(c) for c in d["collision_rates"]],
+            )
+        except (OSError, KeyError, ValueError) as e:
+            raise UserError(f"{path}: not a readable IRL state ({e})") from None
+
+
+@dataclasses.dataclass(frozen=True)
+class IRLResult(Generic[P]):
+    """What `apprenticeship_learning` returns."""
+
+    history: IRLHistory
+    policies: dict[int, P]
+    """pi(i) of the iterations this call ran (pi(0) too when it estimated mu(0))."""
+
+
+def final_policy(method: IRLMethod, history: IRLHistory, choice: str = "last") -> dict[int, float]:
+    """The loop's final policy as {iteration: probability} (`IRLMethod.final_policy`)."""
+    if history.done == 0:
+        raise UserError("the IRL run has no trained policy yet")
+    return method.final_policy(mu_expert=history.mu_expert, mus=history.mus, choice=choice)
+
+
+def apprenticeship_learning(
+    mu_expert: np.ndarray,
+    *,
+    method: IRLMethod,
+    rl_step: RLStep[P],
+    estimate_mu: MuEstimator[P],
+    iterations: int,
+    epsilon: float,
+    initial_policy: P | None = None,
+    history: IRLHistory | None = None,
+    on_iteration: Callable[[IRLHistory], None] | None = None,
+    log: Callable[[str], None] = print,
+) -> IRLResult[P]:
+    """Run the loop (module docstring) until `iterations` RL steps are done or t <= epsilon.
+
+    mu_expert: (d,) the demonstrations' feature expectations, as estimate_mu computes the policies'.
+    initial_policy: pi(0), needed unless `history` is given; history: continue that loop (e.g. one
+    read back from a file) instead of starting one. on_iteration(history): called once each iteration
+    (0 included) is in the history, e.g. to save it.
+    """
+    mu_e = np.asarray(mu_expert, np.float64)
+    policies: dict[int, P] = {}
+    if history is None:
+        if initial_policy is None:
+            raise ValueError("apprenticeship_learning needs initial_policy (pi(0)) or a history")
+        t0 = time.perf_counter()
+        mu0, se0, crash0 = estimate_mu(initial_policy, 0)
+        history = IRLHistory(mu_e, [], [], [], [], None, [], [])
+        _record(history, method, mu0, se0, crash0, started=t0)
+        policies[0] = initial_policy
+        if on_iteration is not None:
+            on_iteration(history)
+        log(f"iteration 0: initial policy, t = {history.ts[0]:.4f}, collisions {crash0:.0%}")
+    elif not np.array_equal(history.mu_expert, mu_e):
+        raise ValueError("history: it was started from another mu_expert")
+
+    while history.done < iterations and history.ts[-1] > epsilon:
+        i = history.done + 1
+        t0 = time.perf_counter()
+        policy = rl_step(i, unit_reward(history.ws[-1]))
+        mu, se, crash = estimate_mu(policy, i)
+        _record(history, method, mu, se, crash, started=t0)
+        policies[i] = policy
+        if on_iteration is not None:
+            on_iteration(history)
+        log(
+            f"iteration {i}: t = {history.ts[-1]:.4f}, ||mu_E - mu({i})|| = {np.linalg.norm(mu_e - mu):.4f}, "
+            f"collisions in mu rollouts {crash:.1%}, {history.seconds[-1]:.1f} s"
+        )
+    if history.ts[-1] <= epsilon:
+        log(f"converged: t = {history.ts[-1]:.4f} <= epsilon = {epsilon}")
+    return IRLResult(history=history, policies=policies)
+
+
+def _record(
+    history: IRLHistory, method: IRLMethod, mu: np.ndarray, se: np.ndarray, crash: float, *, started: float
+) -> None:
+    """Append pi(i)'s mu, the method's next update and the iteration's time since `started`."""
+    history.mus.append(np.asarray(mu, np.float64))
+    history.mu_ses.append(np.asarray(se, np.float64))
+    history.collision_rates.append(float(crash))
+    update = method.update(mu_expert=history.mu_expert, mus=history.mus, state=history.method_state)
+    history.ws.append(np.asarray(update.w, np.float64))
+    history.ts.append(float(update.t))
+    history.method_state = update.state
+    history.seconds.append(time.perf_counter() - started)
