@@ -13,11 +13,12 @@ import pytest
 from scipy import stats
 
 from irldrive.cli import main
-from irldrive.commands.benchmark_irl import parse_demos, parse_methods, parse_seeds
+from irldrive.commands.benchmark_irl import METHOD_LABELS, parse_demos, parse_methods, parse_seeds
 from irldrive.errors import UserError
 from irldrive.groundtruth import benchmark, experts
 from irldrive.groundtruth.benchmark import aggregate, plan
 from irldrive.groundtruth.settings import BCSettings, load_config
+from irldrive.irl.methods import method_names
 from irldrive.rl.network import init_q_network
 from irldrive.sim.params import SimParams
 
@@ -156,6 +157,12 @@ def test_parsers() -> None:
     with pytest.raises(UserError):
         parse_demos("")
     assert plan(("bc", "mwal"), (1, 3), 2)[:3] == [("bc", 1, 0), ("mwal", 1, 0), ("bc", 3, 0)]
+
+
+def test_every_registered_irl_method_is_a_benchmark_method() -> None:
+    assert ("bc", *method_names(), "true_reward") == benchmark.METHODS
+    assert parse_methods(",".join(reversed(method_names()))) == method_names()
+    assert METHOD_LABELS["max_margin"] == "max-margin" and METHOD_LABELS["mwal"] == "MWAL"
 
 
 def test_bc_epochs_reach_the_minimum_number_of_updates() -> None:

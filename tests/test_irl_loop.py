@@ -5,6 +5,8 @@ irldrive's DQN on tiny settings (files, a kill and --resume, the same numbers in
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -166,6 +168,29 @@ def test_the_final_policy_needs_a_trained_policy() -> None:
     assert h.done == 0
     with pytest.raises(UserError, match="no trained policy"):
         core.final_policy(get_method("projection"), h)
+
+
+def test_the_readme_example_of_the_core_recovers_the_experts_mixture() -> None:
+    policies = np.random.default_rng(0).dirichlet(np.ones(8), size=5)  # a policy is its mu here
+    method = get_method("max_margin")
+    result = core.apprenticeship_learning(
+        policies[:3].mean(axis=0),  # mu_E: an expert mixing the first three
+        method=method,
+        rl_step=lambda i, w: policies[np.argmax(policies @ w)],  # the best response to r = w·phi
+        estimate_mu=lambda policy, i: (policy, np.zeros(8), 0.0),
+        initial_policy=policies[4],
+        iterations=10,
+        epsilon=1e-6,
+        log=lambda s: None,
+    )
+    assert result.history.done == 3 and result.history.ts[-1] <= 1e-6
+    choice = core.final_policy(method, result.history, "mixture")
+    assert choice == pytest.approx({1: 1 / 3, 2: 1 / 3, 3: 1 / 3}, abs=1e-4)
+
+
+def test_the_core_and_the_methods_load_without_jax() -> None:
+    code = "import sys, irldrive.irl; assert 'jax' not in sys.modules, 'jax imported'"
+    subprocess.run([sys.executable, "-c", code], check=True)
 
 
 # The run folder and the in-memory helper with irldrive's DQN, on tiny settings.
