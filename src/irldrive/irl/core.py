@@ -137,8 +137,8 @@ def apprenticeship_learning(
 
     mu_expert: (d,) the demonstrations' feature expectations, as estimate_mu computes the policies'.
     initial_policy: pi(0), needed unless `history` is given; history: continue that loop (e.g. one
-    read back from a file) instead of starting one. on_iteration(history): called once each iteration
-    (0 included) is in the history, e.g. to save it.
+    read back from a file; it is extended in place) instead of starting one. on_iteration(history):
+    called once each iteration (0 included) is in the history, e.g. to save it.
     """
     mu_e = np.asarray(mu_expert, np.float64)
     policies: dict[int, P] = {}
@@ -147,7 +147,9 @@ def apprenticeship_learning(
             raise ValueError("apprenticeship_learning needs initial_policy (pi(0)) or a history")
         t0 = time.perf_counter()
         mu0, se0, crash0 = estimate_mu(initial_policy, 0)
-        history = IRLHistory(mu_e, [], [], [], [], None, [], [])
+        history = IRLHistory(
+            mu_expert=mu_e, mus=[], mu_ses=[], ws=[], ts=[], method_state=None, seconds=[], collision_rates=[]
+        )
         _record(history, method, mu0, se0, crash0, started=t0)
         policies[0] = initial_policy
         if on_iteration is not None:
