@@ -1,4 +1,5 @@
-"""Linear rewards r = w·phi over the 208 binary features: the hand-made default and reward files.
+"""Linear rewards r = w·phi over the 208 binary features: their value, the hand-made default and
+reward files.
 
 A reward file is either a `.npy` of n_features weights, or a TOML file naming weights per sensor and
 bin (sensors and bins not named weigh 0):
@@ -16,11 +17,21 @@ import math
 from collections.abc import Callable
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from irldrive.config import read_toml
 from irldrive.errors import UserError
 from irldrive.sim.params import SimParams
+from irldrive.sim.sensors import feature_index
+
+
+def linear_reward(weights: jax.Array, bins: jax.Array, n_bins: int) -> jax.Array:
+    """w·phi(s) from the bins, without the one-hot features: (n_features,) weights,
+    (..., n_sensors) bins -> (...) float32."""
+    return jnp.take(weights, feature_index(bins.astype(jnp.int32), n_bins)).sum(axis=-1)
+
 
 NEAR_AHEAD = 7.2
 """Obstacles nearer than this (m) ahead, or on the sensors 15 degrees off ahead, cost the most."""

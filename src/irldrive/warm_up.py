@@ -134,7 +134,6 @@ def _evaluation_programs(config: ExperimentConfig) -> list[Callable[[], None]]:
             batch,
             gamma=config.dqn.gamma,
             n_bins=config.sim.n_bins,
-            absorbing=config.dqn.absorbing_collisions,
         )
 
     def held_out_expert() -> None:

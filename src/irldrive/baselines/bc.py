@@ -28,9 +28,8 @@ import optax
 
 from irldrive.data.trajectories import Trajectories
 from irldrive.errors import UserError
-from irldrive.rl.network import QNetwork, init_q_network
+from irldrive.rl.network import N_ACTIONS, QNetwork, init_q_network
 from irldrive.rl.policy import greedy_policy
-from irldrive.rl.state import N_ACTIONS
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import Policy
 

@@ -18,13 +18,6 @@ so its discounted return is sum_{t=0}^{T-1} gamma^t w·phi(s_{t+1})
 phi(s_0) depends on the initial road only, not on the policy, so maximising the DQN's return maximises
 w·mu: the two agree up to that constant and a positive factor (and the DQN bootstraps past the time
 limit, where mu stops).
-
-Absorbing collisions (`absorbing=True`, set by `dqn.absorbing_collisions`). The episode still stops at
-a collision, but the collision state s_T is treated as absorbing: it repeats for ever, so
-(1 - gamma) * sum_{t>T} gamma^t phi(s_T) = gamma^(T+1) phi(s_T) is added to that episode's mu. Every
-sensor's entries then sum to exactly 1 for an episode that crashed, as for an endless one, so a policy
-cannot look closer to (or further from) the expert merely by ending early; the DQN's matching TD target
-is r / (1 - gamma) at a collision (`irldrive.rl.learner.td_target`).
 """
 
 from __future__ import annotations
@@ -59,18 +52,13 @@ def _check_gamma(gamma: float) -> None:
         raise ValueError(f"gamma must be a number in [0, 1), got {gamma!r}")
 
 
-def episode_feature_sums(trajectories: Trajectories, *, gamma: float, absorbing: bool = False) -> np.ndarray:
-    """(E, n_features) float64: (1 - gamma) * sum_t gamma^t phi(s_t) of each episode (plus the
-    absorbing tail of a collision with `absorbing`; module docstring)."""
+def episode_feature_sums(trajectories: Trajectories, *, gamma: float) -> np.ndarray:
+    """(E, n_features) float64: (1 - gamma) * sum_t gamma^t phi(s_t) of each episode."""
     _check_gamma(gamma)
     p = trajectories.params
     n_feat, n_sensors = p.n_features, p.n_sensors
     steps = trajectories.step_index.astype(np.float64)
     weight = (1.0 - gamma) * np.power(float(gamma), steps)
-    if absorbing:
-        last = steps == trajectories.episode_lengths[trajectories.episode_index]
-        crashed = trajectories.episode_collision[trajectories.episode_index]
-        weight = np.where(last & crashed, weight + np.power(float(gamma), steps + 1.0), weight)
     index = np.arange(n_sensors) * p.n_bins + trajectories.bins.astype(np.int64)  # (N, n_sensors)
     flat = trajectories.episode_index[:, None] * n_feat + index
     sums = np.bincount(
@@ -81,11 +69,9 @@ def episode_feature_sums(trajectories: Trajectories, *, gamma: float, absorbing:
     return sums.reshape(trajectories.n_episodes, n_feat)
 
 
-def feature_expectations(
-    trajectories: Trajectories, *, gamma: float, absorbing: bool = False
-) -> FeatureExpectations:
+def feature_expectations(trajectories: Trajectories, *, gamma: float) -> FeatureExpectations:
     """mu and its standard error from recorded episodes (module docstring for the definition)."""
-    per_episode = episode_feature_sums(trajectories, gamma=gamma, absorbing=absorbing)
+    per_episode = episode_feature_sums(trajectories, gamma=gamma)
     return FeatureExpectations(*_mean_and_stderr(per_episode))
 
 
@@ -97,20 +83,14 @@ def _mean_and_stderr(per_episode: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mu, per_episode.std(axis=0, ddof=1) / math.sqrt(n)
 
 
-@partial(jax.jit, static_argnames=("n_bins", "absorbing"))
-def batch_episode_feature_sums(
-    batch: EpisodeBatch, gamma: jax.Array | float, *, n_bins: int, absorbing: bool = False
-) -> jax.Array:
+@partial(jax.jit, static_argnames=("n_bins",))
+def batch_episode_feature_sums(batch: EpisodeBatch, gamma: jax.Array | float, *, n_bins: int) -> jax.Array:
     """(E, n_sensors * n_bins) float32: (1 - gamma) * sum_t gamma^t phi(s_t) of each rollout, over
-    its valid states (s_0 .. s_length), plus the absorbing tail of a collision with `absorbing`.
-    Jitted; gamma may be traced."""
+    its valid states (s_0 .. s_length). Jitted; gamma may be traced."""
     _, t1, n_sensors = batch.bins.shape
     gamma = jnp.asarray(gamma, jnp.float32)
     steps = jnp.arange(t1, dtype=jnp.float32)
     weight = jnp.broadcast_to((1.0 - gamma) * gamma**steps, batch.valid.shape)  # (E, T+1)
-    if absorbing:
-        last = (steps[None, :] == batch.length[:, None]) & batch.collision[:, None]
-        weight = jnp.where(last, weight + gamma ** (steps + 1.0)[None, :], weight)
     weight = jnp.where(batch.valid, weight, 0.0)
     index = feature_index(batch.bins, n_bins)  # (E, T+1, n_sensors)
     # A scatter-add per episode: no (E, T+1, n_features) one-hot array in memory.
@@ -123,7 +103,7 @@ def batch_episode_feature_sums(
 
 
 def feature_expectations_from_batch(
-    batch: EpisodeBatch, *, gamma: float | jax.Array, n_bins: int = DEFAULT_N_BINS, absorbing: bool = False
+    batch: EpisodeBatch, *, gamma: float | jax.Array, n_bins: int = DEFAULT_N_BINS
 ) -> tuple[jax.Array, jax.Array]:
     """(mu, stderr), both (n_features,) float32 JAX arrays, from `rollout_episodes` output, without
     leaving JAX. Pass `n_bins=params.n_bins` when the simulator does not use the default 16 bins.
@@ -132,7 +112,7 @@ def feature_expectations_from_batch(
         _check_gamma(gamma)
     if batch.bins.ndim != 3:
         raise ValueError(f"batch.bins must be (E, T+1, n_sensors), got shape {batch.bins.shape}")
-    per_episode = batch_episode_feature_sums(batch, gamma, n_bins=n_bins, absorbing=absorbing)
+    per_episode = batch_episode_feature_sums(batch, gamma, n_bins=n_bins)
     n = per_episode.shape[0]
     mu = jnp.mean(per_episode, axis=0)
     if n < 2:

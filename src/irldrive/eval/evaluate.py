@@ -160,7 +160,6 @@ def evaluate_run(
             raise UserError(f"--episodes: {e}") from None
     key, initial = held_out_scenarios(config)
     gamma = config.dqn.gamma
-    absorbing = config.dqn.absorbing_collisions
 
     expert_batch = rollout_episodes(
         scripted_policy(config.demos.expert, config.sim), key, initial, config.sim
@@ -172,7 +171,7 @@ def evaluate_run(
         """mu (float64, `irldrive.data.feature_expectations`) of a batch of episodes, and each episode's
         (1 - gamma) discounted return by the agent's own reward, (E,) float64 (None for a mixture),
         from one computation of the episodes' discounted feature sums."""
-        sums = batch_episode_feature_sums(batch, gamma, n_bins=config.sim.n_bins, absorbing=absorbing)
+        sums = batch_episode_feature_sums(batch, gamma, n_bins=config.sim.n_bins)
         mu = np.asarray(jax.numpy.mean(sums, axis=0), np.float64)  # as feature_expectations_from_batch
         values = None if reward is None else np.asarray(sums, np.float64) @ np.asarray(reward[1], np.float64)
         return mu, values

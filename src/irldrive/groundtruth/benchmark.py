@@ -326,9 +326,7 @@ class Benchmark:
             result = train(dqn, self.weights, params, out_dir=rl_dir, resume=killed)
             self.log(f"{key.name}: trained in {result.seconds:.1f} s")
             return result.q_network, result.seconds, {"env_steps": dqn.total_steps}
-        mu_e, _ = feature_expectations_from_batch(
-            batch, gamma=cfg.dqn.gamma, n_bins=params.n_bins, absorbing=cfg.dqn.absorbing_collisions
-        )
+        mu_e, _ = feature_expectations_from_batch(batch, gamma=cfg.dqn.gamma, n_bins=params.n_bins)
         method: Any = key.method  # one of IRL_METHODS (parse_methods checked it)
         irl_config = replace(
             cfg,

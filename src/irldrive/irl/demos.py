@@ -27,5 +27,5 @@ def expert_feature_expectations(path: Path, config: ExperimentConfig) -> np.ndar
             f"{path}: recorded with other simulator parameters than the config's [sim] "
             f"({', '.join(f'{k}: {theirs.get(k)!r} vs {ours[k]!r}' for k in diff)})"
         )
-    mu, _ = feature_expectations(demos, gamma=config.dqn.gamma, absorbing=config.dqn.absorbing_collisions)
+    mu, _ = feature_expectations(demos, gamma=config.dqn.gamma)
     return np.asarray(mu, np.float64)

@@ -50,10 +50,10 @@ from irldrive.irl.updates import (
     unit_reward,
 )
 from irldrive.rl.checkpoint import load_checkpoint, load_q_network, save_q_network
+from irldrive.rl.dqn import TrainState, init_train_state
 from irldrive.rl.network import QNetwork
 from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE, Q_NETWORK_FILE, rollout_greedy
 from irldrive.rl.session import train
-from irldrive.rl.state import TrainState, init_train_state
 from irldrive.sim.scenarios import random_scenarios
 
 STATE_FILE = "irl_state.npz"
@@ -134,9 +134,7 @@ def estimate_mu(
     key = jax.random.fold_in(jax.random.key(config.irl.seed), 1000 + iteration)
     k_init, k_run = jax.random.split(key)
     batch = rollout_greedy(q, k_run, random_scenarios(k_init, config.irl.mu_episodes, config.sim), config.sim)
-    mu, se = feature_expectations_from_batch(
-        batch, gamma=config.dqn.gamma, n_bins=config.sim.n_bins, absorbing=config.dqn.absorbing_collisions
-    )
+    mu, se = feature_expectations_from_batch(batch, gamma=config.dqn.gamma, n_bins=config.sim.n_bins)
     return np.asarray(mu, np.float64), np.asarray(se, np.float64), float(np.mean(np.asarray(batch.collision)))
 
 

@@ -11,7 +11,7 @@ from typing import Any
 
 from irldrive.errors import UserError
 from irldrive.io import atomic_write_text
-from irldrive.rl.loop import ChunkMetrics
+from irldrive.rl.dqn import ChunkMetrics
 
 METRICS_FILE = "metrics.jsonl"
 

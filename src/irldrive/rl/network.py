@@ -1,21 +1,14 @@
 """The Q-network of the paper: 208 binary features -> 160 ReLU -> 160 ReLU -> 3 action values.
 
 `QNetwork` is an equinox module whose leaves are all arrays (the layer sizes are static fields), so it
-travels through `jax.jit` and `lax.scan` carries as it is, with no partitioning.
+travels through `jax.jit`, `lax.scan` carries and optax as it is, with no partitioning.
 
 The input is one-hot per sensor, so the first layer `phi @ W1 + b1` equals `b1` plus the sum of the 13
 rows of W1 picked by the bins. `q_values_from_bins` (what training, acting and evaluation call) takes
 that sum instead of multiplying all 208 inputs, and `FeatureLayer` stores W1 as (in, out) rows so that
-the 13 rows are contiguous and their gradient is a scatter-add of rows. Measured on a 2-core AMD EPYC
-(2026-12-16, `benchmarks/learner_speed.py`'s timing, both layouts in one process): one compiled
-update took 193 us against the dense layer's 239 us at batch 32, 323 against 399 us at batch 64.
-(On a 2.0 GHz Xeon an earlier measurement found no gain, 369 vs 369 us; and gathering *columns* of
-`eqx.nn.Linear`'s (out, in) weight was 2x slower than the dense matmul there.) `q_values` keeps the
-dense product for inputs that are not one-hot.
-
-With `quantiles` = N > 0 (`DQNConfig.quantiles`, QR-DQN) the output layer has 3 N units, N quantiles
-of each action's return; `q_values*` then give each action's mean and `quantiles_from_bins` the
-quantiles themselves (the loss: `irldrive.rl.learner.quantile_loss`).
+the 13 rows are contiguous and their gradient is a scatter-add of rows (faster than the dense product
+on CPU; `benchmarks/learner_speed.py`). `q_values` keeps the dense product for inputs that are not
+one-hot.
 """
 
 from __future__ import annotations
@@ -27,6 +20,9 @@ import jax
 import jax.numpy as jnp
 
 from irldrive.sim.sensors import feature_index
+
+N_ACTIONS = 3
+"""The simulator's actions: 0 straight, 1 steer left, 2 steer right."""
 
 
 class FeatureLayer(eqx.Module):
@@ -50,17 +46,13 @@ class FeatureLayer(eqx.Module):
 
 
 class QNetwork(eqx.Module):
-    """A fully connected network from features to one value per action: the action's expected
-    return, or (`quantiles` > 0, QR-DQN) `quantiles` quantiles of its return, whose mean is its value."""
+    """A fully connected network from features to one value per action (its expected return)."""
 
     layers: tuple[FeatureLayer | eqx.nn.Linear, ...]
     """Input layer (a FeatureLayer: weight (in, out)), then the hidden and output layers
-    (`eqx.nn.Linear`: weight (out, in)); float32, biases (out,). The output layer has n_actions
-    units, or n_actions * quantiles (action-major: action a's quantiles are units a N .. a N + N - 1)."""
+    (`eqx.nn.Linear`: weight (out, in)); float32, biases (out,)."""
     n_bins: int = eqx.field(static=True)
     """Bins per sensor of the one-hot input (16)."""
-    quantiles: int = eqx.field(static=True, default=0)
-    """Quantiles per action (`DQNConfig.quantiles`); 0: one expected value per action."""
 
     @property
     def n_features(self) -> int:
@@ -70,7 +62,7 @@ class QNetwork(eqx.Module):
     @property
     def n_actions(self) -> int:
         """Actions (3)."""
-        return self.layers[-1].out_features // max(self.quantiles, 1)  # type: ignore[operator]
+        return self.layers[-1].out_features  # type: ignore[return-value]
 
     @property
     def hidden(self) -> tuple[int, ...]:
@@ -81,36 +73,15 @@ class QNetwork(eqx.Module):
         """The dense forward pass: (..., n_features) float32 -> (..., n_actions) float32."""
         first = self.layers[0]
         assert isinstance(first, FeatureLayer)
-        return self._values(self._above_first(first(features)))
+        return self._above_first(first(features))
 
     def q_values_from_bins(self, bins: jax.Array) -> jax.Array:
-        """Q-values of the one-hot features of `bins`: (..., n_sensors) int -> (..., n_actions) float32
-        (with quantiles, the mean of each action's quantiles).
+        """Q-values of the one-hot features of `bins`: (..., n_sensors) int -> (..., n_actions) float32.
 
         Equal to `q_values(features_from_bins(bins))` up to the order of the float sums."""
-        return self._values(self._outputs_from_bins(bins))
-
-    def quantiles_from_bins(self, bins: jax.Array) -> jax.Array:
-        """The return quantiles of a QR-DQN network: (..., n_sensors) int -> (..., n_actions, quantiles)
-        float32, at the levels (2i + 1) / (2 quantiles), i = 0 .. quantiles - 1 (`quantile_levels`)."""
-        assert self.quantiles > 0, "an expected-value network has no quantiles"
-        return self._per_action(self._outputs_from_bins(bins))
-
-    def _outputs_from_bins(self, bins: jax.Array) -> jax.Array:
-        """The output layer's units for the one-hot features of `bins`."""
         first = self.layers[0]
         assert isinstance(first, FeatureLayer)
         return self._above_first(first.from_active(feature_index(bins.astype(jnp.int32), self.n_bins)))
-
-    def _values(self, out: jax.Array) -> jax.Array:
-        """One value per action from the output units: themselves, or the mean of each action's quantiles."""
-        if self.quantiles == 0:
-            return out
-        return self._per_action(out).mean(axis=-1)
-
-    def _per_action(self, out: jax.Array) -> jax.Array:
-        """(..., n_actions * quantiles) output units -> (..., n_actions, quantiles) (action-major)."""
-        return out.reshape(*out.shape[:-1], self.n_actions, self.quantiles)
 
     def _above_first(self, h: jax.Array) -> jax.Array:
         """ReLU of the first layer's output, then the layers above it."""
@@ -120,11 +91,6 @@ class QNetwork(eqx.Module):
         return h
 
 
-def quantile_levels(quantiles: int) -> jax.Array:
-    """(quantiles,) float32: the midpoints (2i + 1) / (2 quantiles) that QR-DQN's outputs estimate."""
-    return (jnp.arange(quantiles, dtype=jnp.float32) + 0.5) / quantiles
-
-
 def init_q_network(
     key: jax.Array,
     *,
@@ -132,12 +98,10 @@ def init_q_network(
     n_actions: int,
     hidden: tuple[int, ...],
     n_bins: int,
-    quantiles: int = 0,
 ) -> QNetwork:
     """A fresh network with equinox's default (uniform fan-in) initialisation, as torch's Linear
-    (the input layer: the same draw as `eqx.nn.Linear`, stored transposed); `quantiles` > 0: an
-    output layer of n_actions * quantiles units (QR-DQN)."""
-    sizes = (n_features, *hidden, n_actions * max(quantiles, 1))
+    (the input layer: the same draw as `eqx.nn.Linear`, stored transposed)."""
+    sizes = (n_features, *hidden, n_actions)
     keys = jax.random.split(key, len(sizes) - 1)
     linear = [eqx.nn.Linear(i, o, key=k) for i, o, k in zip(sizes[:-1], sizes[1:], keys, strict=True)]
     first = linear[0]
@@ -145,7 +109,7 @@ def init_q_network(
     feature_layer = FeatureLayer(
         weight=first.weight.T, bias=first.bias, in_features=n_features, out_features=sizes[1]
     )
-    return QNetwork(layers=(feature_layer, *linear[1:]), n_bins=n_bins, quantiles=quantiles)
+    return QNetwork(layers=(feature_layer, *linear[1:]), n_bins=n_bins)
 
 
 def network_flops(*, n_features: int, n_actions: int, hidden: tuple[int, ...]) -> int:

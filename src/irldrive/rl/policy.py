@@ -19,7 +19,7 @@ import numpy as np
 
 from irldrive.errors import UserError
 from irldrive.eval.metrics import Jerk, LaneKeeping, lane_keeping, lateral_jerk
-from irldrive.rl.learner import linear_reward
+from irldrive.rewards import linear_reward
 from irldrive.rl.network import QNetwork
 from irldrive.sim.collision_kinds import CollisionKinds, batch_collision_kinds
 from irldrive.sim.collision_sight import CollisionSight, StruckCarViews, sight_of, struck_car_views

@@ -1,16 +1,21 @@
-"""Experience replay: a ring buffer of fixed-size arrays that lives in the jitted loop's carry.
+"""Experience replay: a ring buffer of fixed-size arrays in the jitted loop's carry, and its
+prioritised draw (Schaul et al. 2016, proportional variant).
 
 A transition is stored as the bins of s and s' (uint8, 13 bytes each, not 208 floats), the action,
-whether s' ended the episode in a collision, and whether it ended the episode at all (collision or time
-limit). The loop appends one vector step of n_envs roads at a time, so road e's next transition lies
-n_envs rows further on: that is how an n-step minibatch (`replay_sample(..., n_step=n, stride=n_envs)`)
-finds s_{t+1} .. s_{t+n} of the same road. The reward is *not* stored: it is `w·phi(s')`, computed
-when a minibatch is drawn, so one replay serves any reward weights (an IRL iteration that warm-starts
-from the previous learner can keep its replay; every old transition is relabelled with the new w).
+whether s' ended the episode in a collision, and whether it ended it at all (collision or time limit).
+The loop appends one vector step of n_envs roads at a time, so road e's next transition lies n_envs
+rows further on: that is how an n-step minibatch finds s_{t+1} .. s_{t+n} of the same road
+(`batch_at(..., n_step=n, stride=n_envs)`). The reward is *not* stored: it is w·phi(s'), computed
+when a minibatch is drawn, so one replay serves any reward weights (a warm start for the next IRL
+iteration relabels every old transition with the new w).
 
-Flashbax was considered: its flat buffer pairs consecutive time steps, which with auto-reset loses the
-true s' of truncated and terminal steps (we need both), and it pulls in flax, chex and tensorstore; a
-ring buffer is twenty lines.
+A row is *drawable* when its n - 1 successors of the same road are stored. The uniform draw picks
+among those; the prioritised draw picks row i with probability p_i / sum_j p_j, where
+p_i = (|delta_i| + eps)^alpha and delta_i is row i's TD error when it was last in a minibatch. A row
+gets the largest p given so far when it becomes drawable (so every transition is replayed soon) and
+p = 0 when it is overwritten. The prioritised draw is stratified (one uniform in each of B equal
+slices of the total) and two-level: the priorities are kept in blocks of `BLOCK` rows with their sums
+beside them, so a draw costs O(N / BLOCK + B * BLOCK) instead of a cumulative sum over all N rows.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ import jax.numpy as jnp
 
 
 class Replay(NamedTuple):
-    """Capacity N transitions; entry i is valid for i < size."""
+    """Capacity N transitions; the last `size` rows written (before `position`) are valid."""
 
     bins: jax.Array
     """(N, n_sensors) uint8: bins of the state the action was taken in."""
@@ -41,19 +46,18 @@ class Replay(NamedTuple):
 
 
 class Batch(NamedTuple):
-    """A minibatch of B transitions, each with the n states that follow it (n = 1: plain DQN)."""
+    """B transitions, each with the n states that follow it on its road (n = n_step; 1: plain DQN)."""
 
     bins: jax.Array
     """(B, n_sensors) int32: s_t."""
     actions: jax.Array
     """(B,) int32: a_t."""
     next_bins: jax.Array
-    """(B, n_sensors) or (B, n, n_sensors) int32: s_{t+1} (.. s_{t+n}) of the same road."""
+    """(B, n, n_sensors) int32: s_{t+1} .. s_{t+n}."""
     terminated: jax.Array
-    """(B,) or (B, n) bool: s_{t+k} is a collision."""
-    done: jax.Array | None = None
-    """None, or (B, n) bool: s_{t+k} ended the episode; later entries belong to the next episode
-    and are ignored (needed only for n > 1)."""
+    """(B, n) bool: s_{t+k+1} is a collision."""
+    done: jax.Array
+    """(B, n) bool: s_{t+k+1} ended the episode; the entries after it belong to the next episode."""
 
 
 def replay_init(capacity: int, n_sensors: int) -> Replay:
@@ -94,34 +98,17 @@ def replay_add(
     )
 
 
-def replay_sample(
-    replay: Replay, key: jax.Array, batch_size: int, *, n_step: int = 1, stride: int = 1
-) -> Batch:
-    """Draw `batch_size` valid transitions uniformly, with replacement (size must be >= 1).
-
-    With n_step > 1 each drawn row t comes with rows t + k * stride for k < n_step (the same road's
-    next transitions when `stride` is the number of roads per vector step); t is drawn among the
-    stored rows whose n_step - 1 successors are stored too (size must exceed (n_step - 1) * stride).
-    """
+def uniform_rows(replay: Replay, key: jax.Array, batch_size: int, *, span: int = 0) -> jax.Array:
+    """(B,) int32 rows drawn uniformly, with replacement, among the stored rows whose successor
+    `span` rows on is stored too (span = (n_step - 1) * stride; size must exceed it)."""
     capacity = replay.actions.shape[0]
-    span = (n_step - 1) * stride
     age = jax.random.randint(key, (batch_size,), 0, jnp.maximum(replay.size - span, 1))
-    if n_step == 1:
-        return batch_at(replay, age)
-    first = (replay.position - replay.size + age) % capacity  # age 0 = the oldest stored row
-    return batch_at(replay, first, n_step=n_step, stride=stride)
+    return (replay.position - replay.size + age) % capacity  # age 0: the oldest stored row
 
 
 def batch_at(replay: Replay, rows: jax.Array, *, n_step: int = 1, stride: int = 1) -> Batch:
-    """The transitions of the given rows (B,) int32, each with its n_step - 1 successors (rows
-    t + k * stride) when n_step > 1; the rows must be drawable (see `replay_sample`)."""
-    if n_step == 1:
-        return Batch(
-            bins=replay.bins[rows].astype(jnp.int32),
-            actions=replay.actions[rows].astype(jnp.int32),
-            next_bins=replay.next_bins[rows].astype(jnp.int32),
-            terminated=replay.terminated[rows],
-        )
+    """The transitions of `rows` (B,) int32, each with the rows t + k * stride, k < n_step, that follow
+    it (the same road's next transitions when `stride` is the number of roads per vector step)."""
     capacity = replay.actions.shape[0]
     following = (rows[:, None] + stride * jnp.arange(n_step)[None, :]) % capacity  # (B, n)
     return Batch(
@@ -131,3 +118,111 @@ def batch_at(replay: Replay, rows: jax.Array, *, n_step: int = 1, stride: int = 
         terminated=replay.terminated[following],
         done=replay.done[following],
     )
+
+
+# ---- prioritised replay ----
+
+BLOCK = 64
+"""Rows per block of the two-level draw (64, 128 and 256 were tried; 64 drew fastest)."""
+
+
+class Priorities(NamedTuple):
+    """The priorities of a replay of capacity N, padded to whole blocks."""
+
+    values: jax.Array
+    """(ceil(N / BLOCK) * BLOCK,) float32: (|delta| + eps)^alpha of row i (the exponent already applied);
+    0 for rows that cannot be drawn (empty, successors not stored yet, padding)."""
+    block_sums: jax.Array
+    """(ceil(N / BLOCK),) float32: the sum of each block of BLOCK rows of `values`."""
+    max_value: jax.Array
+    """() float32: the largest priority given so far; what a newly drawable row gets."""
+
+
+def priorities_init(capacity: int) -> Priorities:
+    """No row drawable yet; the first rows get priority 1."""
+    blocks = -(-capacity // BLOCK)
+    return Priorities(
+        values=jnp.zeros((blocks * BLOCK,), jnp.float32),
+        block_sums=jnp.zeros((blocks,), jnp.float32),
+        max_value=jnp.float32(1.0),
+    )
+
+
+def _with_values(priorities: Priorities, values: jax.Array, rows: jax.Array) -> Priorities:
+    """`values` replaced, with the sums of the blocks holding `rows` (the rows changed) recomputed
+    (not updated by differences, which would drift)."""
+    touched = rows // BLOCK
+    sums = values.reshape(-1, BLOCK)[touched].sum(axis=1)
+    return priorities._replace(values=values, block_sums=priorities.block_sums.at[touched].set(sums))
+
+
+def priorities_after_add(
+    priorities: Priorities, *, position: jax.Array, size: jax.Array, added: int, span: int, capacity: int
+) -> Priorities:
+    """The priorities after the replay appended `added` rows at `position` (`position` and `size` as
+    they were *before* the append). With span = (n_step - 1) * stride > 0 the rows written are not
+    drawable until their successors arrive, and the stored rows written `span` rows before them now
+    are; with span 0 the rows written are drawable at once."""
+    k = jnp.arange(added, dtype=jnp.int32)
+    written = (position + k) % capacity
+    if span == 0:
+        return _with_values(priorities, priorities.values.at[written].set(priorities.max_value), written)
+    values = priorities.values.at[written].set(0.0)
+    ready_rows = (position + k - span) % capacity
+    stored = size + k >= span  # the replay held the row `span - k` behind position
+    values = values.at[ready_rows].set(jnp.where(stored, priorities.max_value, values[ready_rows]))
+    return _with_values(priorities, values, jnp.concatenate([written, ready_rows]))
+
+
+def sample_prioritized(
+    priorities: Priorities, key: jax.Array, batch_size: int
+) -> tuple[jax.Array, jax.Array]:
+    """Draw `batch_size` rows with probability proportional to their priority (stratified).
+
+    Returns (rows (B,) int32, probabilities (B,) float32 = p_row / sum p). At least one row must be
+    drawable; a row of priority 0 is never drawn."""
+    blocks = priorities.values.reshape(-1, BLOCK)
+    block_sums = priorities.block_sums
+    cum_blocks = _cumsum(block_sums, axis=0)
+    total = cum_blocks[-1]
+    u = (jnp.arange(batch_size, dtype=jnp.float32) + jax.random.uniform(key, (batch_size,))) / batch_size
+    target = u * total
+    # the first block whose cumulative sum exceeds the target has a positive sum; round-off at the top
+    # end (target == total) is sent to the last block that has one
+    last_block = jnp.max(jnp.where(block_sums > 0, jnp.arange(block_sums.shape[0]), 0))
+    block = jnp.minimum(jnp.searchsorted(cum_blocks, target, side="right", method="compare_all"), last_block)
+    within = target - (cum_blocks[block] - block_sums[block])
+    in_block = blocks[block]  # (B, BLOCK)
+    offset = jax.vmap(lambda c, x: jnp.searchsorted(c, x, side="right", method="compare_all"))(
+        _cumsum(in_block, axis=1), within
+    )
+    # likewise inside the block: never past its last drawable row
+    last_row = jnp.max(jnp.where(in_block > 0, jnp.arange(BLOCK)[None, :], 0), axis=1)
+    offset = jnp.where(
+        jnp.take_along_axis(in_block, jnp.minimum(offset, BLOCK - 1)[:, None], axis=1)[:, 0] > 0,
+        jnp.minimum(offset, BLOCK - 1),
+        last_row,
+    )
+    rows = (block * BLOCK + offset).astype(jnp.int32)
+    return rows, priorities.values[rows] / total
+
+
+def _cumsum(x: jax.Array, *, axis: int) -> jax.Array:
+    """Cumulative sum by a parallel prefix scan: XLA's CPU backend lowers `jnp.cumsum` to a reduce-window
+    of O(n^2) additions."""
+    return jax.lax.associative_scan(jnp.add, x, axis=axis)
+
+
+def importance_weights(probabilities: jax.Array, beta: jax.Array) -> jax.Array:
+    """(P(i) / min_batch P)^-beta: 1 for the least likely row of the batch, smaller for the others (B,);
+    they undo the skewed draw's bias as beta rises to 1 (Schaul et al.'s normalisation)."""
+    return (probabilities / jnp.min(probabilities)) ** (-beta)
+
+
+def priorities_after_update(
+    priorities: Priorities, rows: jax.Array, td_error: jax.Array, *, alpha: float, eps: float
+) -> Priorities:
+    """Give the rows of a minibatch their new priority (|delta| + eps)^alpha."""
+    new = (jnp.abs(td_error) + eps) ** alpha
+    updated = _with_values(priorities, priorities.values.at[rows].set(new), rows)
+    return updated._replace(max_value=jnp.maximum(priorities.max_value, jnp.max(new)))

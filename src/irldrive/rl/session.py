@@ -1,28 +1,14 @@
-"""`train`: one DQN session on the reward w·phi, the Python side of the jitted loop.
+"""`train`: one DQN session on the reward w·phi, the Python side of the compiled chunks.
 
-A *session* is `config.total_steps` env steps (rounded up to whole chunks of `config.chunk_steps`):
-`total_steps / n_envs` vector steps, and an update round every `train_frequency` of them. Python runs
-the compiled chunk (see `irldrive.rl.loop`) once per chunk and, between chunks, streams the metrics,
-advances the progress bar and writes the checkpoint. Once epsilon has decayed it also scores each
-chunk's online network and the running average of the chunk networks on seeded validation roads
-(the share of episodes without a collision, then the mean return under w;
-`DQNConfig.validation_metric`, `DQNConfig.snapshot_average`) and keeps the best network as the
-session's result (`TrainResult.q_network`; `DQNConfig.validation_episodes`), while training
-continues from the last online one. The reward weights are an array argument of the compiled
+A *session* is `config.total_steps` env steps, rounded up to whole chunks of `config.chunk_steps`.
+Python runs the compiled chunk (`irldrive.rl.dqn.chunk_function`) once per chunk and, between
+chunks, updates the session's choice of its result (`irldrive.rl.selection`), streams the metrics,
+advances the progress bar and writes the checkpoint. The reward weights are an array argument of the
 chunk, so the IRL loop's repeated calls (new w, same config) compile nothing new.
 
 For the IRL loop: `train(config, w, params, init=previous.state)` continues the previous learner (its
 networks, optimizer, replay and roads; the replay's transitions are relabelled with the new w, since
 rewards are computed when sampled) for a new session whose epsilon decays again from epsilon_start.
-
-What "one DQN iteration" is: the paper's "6 IRL iterations with 3000 inner loop iterations each" does
-not say what an inner iteration is. Here the budget of one RL step of the IRL loop is one session,
-counted in env steps (`config.total_steps`), and its gradient updates follow from it
-(`config.session_updates()`). Read as Mnih et al.'s training step (one env step, one minibatch update),
-3000 inner iterations are 3000 updates: about `total_steps = 3000 * n_envs / gradient_steps` (48,000
-env steps at the defaults, plus the warm-up). Measured here that is far too little to learn to drive
-(after ~3,000 updates the training episodes still collided ~80% of the time); the default session,
-800,000 env steps and ~49,700 updates, is what the lead's IRL budget should be weighed against.
 """
 
 from __future__ import annotations
@@ -40,19 +26,13 @@ import numpy as np
 from irldrive.config import differing_fields
 from irldrive.errors import UserError
 from irldrive.rewards import check_weights
-from irldrive.rl.checkpoint import checkpoint_configs, load_checkpoint, save_checkpoint, save_q_network
+from irldrive.rl.checkpoint import checkpoint_configs, load_session, save_checkpoint, save_q_network
 from irldrive.rl.config import DQNConfig
-from irldrive.rl.loop import chunk_function
+from irldrive.rl.dqn import TrainState, chunk_function, continue_session, init_train_state
 from irldrive.rl.monitor import MetricsLog, chunk_record
 from irldrive.rl.network import QNetwork
-from irldrive.rl.policy import (
-    CHECKPOINT_DIR,
-    CHECKPOINT_FILE,
-    Q_NETWORK_FILE,
-    ValidationScore,
-    greedy_validation,
-)
-from irldrive.rl.state import TrainState, continue_session, init_train_state
+from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE, Q_NETWORK_FILE
+from irldrive.rl.selection import Selection, after_chunk, start_selection, validation_record
 from irldrive.sim.params import SimParams
 
 
@@ -62,6 +42,8 @@ class TrainResult:
 
     state: TrainState
     """The final training state; pass it as `init` to continue in a new session."""
+    selection: Selection
+    """The session's candidates for its result and their best validation score."""
     metrics: list[dict[str, Any]]
     """One record per chunk of this call (see `irldrive.rl.monitor.chunk_record`)."""
     seconds: float
@@ -71,15 +53,14 @@ class TrainResult:
     def q_network(self) -> QNetwork:
         """The session's result: the validation-best network, online or averaged
         (`DQNConfig.validation_episodes`), or the last online one when no chunk was validated."""
-        return self.state.best_online if bool(np.isfinite(self.state.best_score).all()) else self.state.online
+        return self.selection.best if self.selection.validated else self.state.online
 
 
 def _check_network(q: QNetwork, config: DQNConfig, params: SimParams, what: str) -> None:
-    if q.hidden != config.hidden or q.n_features != params.n_features or q.quantiles != config.quantiles:
+    if q.hidden != config.hidden or q.n_features != params.n_features:
         raise UserError(
-            f"{what}: a Q-network of {q.n_features} inputs, hidden layers {list(q.hidden)} and "
-            f"{q.quantiles} quantiles per action, but the config asks for {params.n_features} inputs, "
-            f"{list(config.hidden)} and {config.quantiles} (dqn.quantiles)"
+            f"{what}: a Q-network of {q.n_features} inputs and hidden layers {list(q.hidden)}, but the "
+            f"config asks for {params.n_features} inputs and {list(config.hidden)}"
         )
 
 
@@ -150,7 +131,7 @@ def train(
         if diff or saved_params != params:
             what = "; ".join(diff) if diff else "the simulator parameters differ"
             raise UserError(f"{ckpt}: cannot resume with another config ({what})")
-        state, saved_w = load_checkpoint(ckpt, config=config, params=params)
+        state, selection, saved_w = load_session(ckpt, config=config, params=params)
         if not np.array_equal(saved_w, np.asarray(w)):
             raise UserError(f"{ckpt}: cannot resume with other reward weights than the run's")
         log.truncate(int(state.step) * config.n_envs)
@@ -158,6 +139,7 @@ def train(
         if ckpt is not None and ckpt.exists():
             raise UserError(f"{out} already holds a training run; resume it or choose another directory")
         state = _start_state(config, train_params, init)
+        selection = start_selection(state.online)
         log.truncate(-1)  # records of an attempt killed before its first checkpoint
 
     # the learner trains and validates in config.training_params(params); the saved files keep params
@@ -169,9 +151,11 @@ def train(
     start = time.perf_counter()
     bar = training_bar(progress, total=budget * config.n_envs, done=int(state.step) * config.n_envs)
 
-    def checkpoint(s: TrainState) -> None:
+    def checkpoint(state: TrainState, selection: Selection) -> None:
         if ckpt is not None:
-            save_checkpoint(ckpt, s, weights=np.asarray(w), config=config, params=params)
+            save_checkpoint(
+                ckpt, state, selection=selection, weights=np.asarray(w), config=config, params=params
+            )
 
     n_chunks = 0
     try:
@@ -180,9 +164,17 @@ def train(
             new_state, m = chunk(state, w, budget_arr)
             jax.block_until_ready(new_state)
             seconds = time.perf_counter() - t0
-            state, scores, kept = _validate(
-                _average(new_state, config), w, config, train_params, budget, pad=train_params == params
+            new_selection, scores, kept = after_chunk(
+                selection,
+                new_state.online,
+                w,
+                config,
+                train_params,
+                step=int(new_state.step),
+                budget=budget,
+                pad=train_params == params,
             )
+            state, selection = new_state, new_selection  # together: a Ctrl-C saves a consistent pair
             n_chunks += 1
             record = chunk_record(
                 m,
@@ -192,9 +184,9 @@ def train(
                 seconds=seconds,
                 wall=time.perf_counter() - start,
             )
-            record.update(_validation_record(scores, kept))
+            record.update(validation_record(scores, kept))
             if int(state.step) >= budget or n_chunks % config.checkpoint_every == 0:
-                checkpoint(state)
+                checkpoint(state, selection)
             records.append(record)
             log.write(record)
             if bar is not None:
@@ -202,67 +194,18 @@ def train(
             if on_chunk is not None:
                 on_chunk(record)
     except KeyboardInterrupt:
-        checkpoint(state)  # the last completed chunk: --resume continues from here
+        checkpoint(state, selection)  # the last completed chunk: --resume continues from here
         raise
     finally:
         log.close()
         if bar is not None:
             bar.stop()
-    result = TrainResult(state=state, metrics=records, seconds=time.perf_counter() - start)
+    result = TrainResult(
+        state=state, selection=selection, metrics=records, seconds=time.perf_counter() - start
+    )
     if out is not None:
         save_q_network(out / Q_NETWORK_FILE, result.q_network, config=config, params=params)
     return result
-
-
-def _average(state: TrainState, config: DQNConfig) -> TrainState:
-    """Blend the chunk's online network into the running average (`DQNConfig.snapshot_average`)."""
-    a = config.snapshot_average
-    if a == 0.0:
-        return state
-    average = jax.tree.map(lambda m, o: (1.0 - a) * m + a * o, state.average_online, state.online)
-    return state._replace(average_online=average)
-
-
-def _validate(
-    state: TrainState, w: jax.Array, config: DQNConfig, params: SimParams, budget: int, *, pad: bool
-) -> tuple[TrainState, dict[str, ValidationScore], str | None]:
-    """After a chunk: if it is validated (`DQNConfig.validates_at`), score the online network and (with
-    `snapshot_average`) the average of the chunk networks on the validation roads, and keep the one of
-    them that is at least as good as the best so far (`DQNConfig.validation_metric`; ties keep the
-    later one, the average after the online network). Returns (state, the scores by candidate name,
-    "online" or "average" if one of this chunk's networks became the best, else None). pad: run the
-    validation in the batches of the run's other rollouts (`irldrive.rl.policy.ROLLOUT_BATCH`), which
-    share its program only where the training traffic is the simulator's own."""
-    if not config.validates_at(int(state.step), budget):
-        return state, {}, None
-    candidates = {"online": state.online}
-    if config.snapshot_average > 0:
-        candidates["average"] = state.average_online
-    scores: dict[str, ValidationScore] = {}
-    kept = None
-    for name, network in candidates.items():
-        score = greedy_validation(
-            network, w, params, episodes=config.validation_episodes, seed=config.validation_seed, pad=pad
-        )
-        scores[name] = score
-        safety = score.collision_free if config.validation_metric == "collisions" else 0.0
-        key = np.asarray([safety, score.mean_return], np.float32)
-        if tuple(key) >= tuple(np.asarray(state.best_score)):
-            state = state._replace(best_online=network, best_score=jnp.asarray(key))
-            kept = name
-    return state, scores, kept
-
-
-def _validation_record(scores: dict[str, ValidationScore], kept: str | None) -> dict[str, Any]:
-    """The metrics.jsonl fields of a chunk's validation (None where the chunk was not validated)."""
-    online, average = scores.get("online"), scores.get("average")
-    return {
-        "validation_return": None if online is None else online.mean_return,
-        "validation_collision_free": None if online is None else online.collision_free,
-        "average_validation_return": None if average is None else average.mean_return,
-        "average_validation_collision_free": None if average is None else average.collision_free,
-        "validation_best": kept,  # the network the session keeps so far: "online", "average" or None
-    }
 
 
 class TrainingBar:
