@@ -13,7 +13,7 @@ import jax
 import numpy as np
 
 from irldrive.rl.config import DQNConfig
-from irldrive.rl.state import init_train_state
+from irldrive.rl.dqn import init_train_state
 from irldrive.sim.collision_kinds import struck_car
 from irldrive.sim.params import SimParams
 from irldrive.sim.scenarios import random_scenarios

@@ -157,20 +157,6 @@ def test_numpy_and_jax_feature_expectations_agree(rollout) -> None:  # type: ign
     np.testing.assert_allclose(mu.reshape(params.n_sensors, params.n_bins).sum(1), expected, rtol=1e-12)
 
 
-def test_absorbing_collisions_agree_between_numpy_and_jax_and_make_every_sensor_sum_to_one(rollout) -> None:  # type: ignore[no-untyped-def]
-    batch, params = rollout
-    tr = Trajectories.from_episode_batch(batch, params, "person", None)
-    mu, _ = feature_expectations(tr, gamma=0.9, absorbing=True)
-    mu_j, _ = feature_expectations_from_batch(batch, gamma=0.9, n_bins=params.n_bins, absorbing=True)
-    np.testing.assert_allclose(np.asarray(mu_j), mu, atol=2e-6)
-    crashed, length = np.asarray(batch.collision), np.asarray(batch.length)
-    assert crashed.any()
-    per_episode = np.where(crashed, 1.0, 1.0 - 0.9 ** (length + 1.0))
-    np.testing.assert_allclose(
-        mu.reshape(params.n_sensors, params.n_bins).sum(1), per_episode.mean(), rtol=1e-9
-    )
-
-
 def test_feature_expectations_refuse_a_bad_gamma() -> None:
     with pytest.raises(ValueError, match="gamma"):
         feature_expectations(synthetic([2]), gamma=1.0)
@@ -200,7 +186,7 @@ def test_feature_expectations_against_a_hand_computed_example() -> None:
     np.testing.assert_allclose(mu.reshape(2, 4).sum(1), [0.8125, 0.8125])
 
 
-def test_an_absorbing_collision_adds_the_tail_of_its_last_state() -> None:
+def test_a_collision_stops_the_sums_at_its_last_state() -> None:
     # One episode of 2 steps ending in a collision; gamma = 0.5; bins (0, 1), (1, 1), (3, 2).
     tr = synthetic([2], collide_last=True)
     arrays = {name: np.array(getattr(tr, name)) for name in Trajectories._ARRAYS}
@@ -208,9 +194,7 @@ def test_an_absorbing_collision_adds_the_tail_of_its_last_state() -> None:
     tr = Trajectories(**arrays, params=TINY, source="person", seed=None)
     g = 0.5
     stopped = (1 - g) * np.array([1, g, 0, g * g, 0, 1 + g, g * g, 0])
-    tail = g**3 * np.array([0, 0, 0, 1, 0, 0, 1, 0])  # (1 - g) * sum_{t >= 3} g^t phi(s_2)
     np.testing.assert_allclose(episode_feature_sums(tr, gamma=g), stopped[None])
-    np.testing.assert_allclose(episode_feature_sums(tr, gamma=g, absorbing=True), (stopped + tail)[None])
 
 
 def test_one_episode_has_no_standard_error() -> None:

@@ -8,8 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from irldrive.rewards import handmade_weights
-from irldrive.rl.learner import linear_reward
+from irldrive.rewards import handmade_weights, linear_reward
 from irldrive.sim.core import observe
 from irldrive.sim.params import SimParams
 from irldrive.sim.state import SimState

@@ -13,14 +13,16 @@ from hypothesis import strategies as st
 
 from irldrive.rewards import handmade_weights
 from irldrive.rl.config import DQNConfig
-from irldrive.rl.priority import (
+from irldrive.rl.replay import (
     BLOCK,
     Priorities,
     importance_weights,
     priorities_after_add,
     priorities_after_update,
     priorities_init,
+    replay_init,
     sample_prioritized,
+    uniform_rows,
 )
 from irldrive.rl.session import train
 from irldrive.sim.params import SimParams
@@ -72,7 +74,7 @@ def test_a_row_of_priority_zero_is_never_drawn(positive, seed):
 
 
 def _drawable_by_uniform_rule(position: int, size: int, span: int, capacity: int) -> set[int]:
-    """replay_sample's rule: the stored rows whose span successors are stored (ages 0 .. size - span - 1)."""
+    """uniform_rows's rule: the stored rows whose span successors are stored (ages 0 .. size - span - 1)."""
     return {(position - size + age) % capacity for age in range(max(size - span, 0))}
 
 
@@ -101,6 +103,19 @@ def test_drawable_rows_are_those_the_uniform_draw_allows(capacity, n_envs, n_ste
         np.testing.assert_allclose(
             p.block_sums, np.asarray(p.values).reshape(-1, BLOCK).sum(axis=1), rtol=1e-6
         )
+
+
+@pytest.mark.parametrize(
+    "capacity, n_envs, n_step, vector_steps", [(20, 2, 1, 4), (12, 3, 3, 5), (30, 4, 2, 20), (24, 4, 4, 5)]
+)
+def test_the_uniform_draw_picks_exactly_the_drawable_rows(capacity, n_envs, n_step, vector_steps):
+    """Not full, wrapped once, wrapped often: the rule above is `uniform_rows`'s support."""
+    span = (n_step - 1) * n_envs
+    size = min(vector_steps * n_envs, capacity)
+    position = vector_steps * n_envs % capacity
+    replay = replay_init(capacity, 13)._replace(position=jnp.int32(position), size=jnp.int32(size))
+    rows = uniform_rows(replay, jax.random.key(0), 4000, span=span)
+    assert set(np.asarray(rows).tolist()) == _drawable_by_uniform_rule(position, size, span, capacity)
 
 
 def test_importance_weights_and_the_priority_update():
@@ -147,6 +162,10 @@ def test_prioritized_session_is_deterministic_and_resumes_exactly(tmp_path):
         train(cfg, w, PARAMS, out_dir=tmp_path, on_chunk=kill_after_first_chunk)
     resumed = train(cfg, w, PARAMS, out_dir=tmp_path, resume=True)
     for x, y in zip(jax.tree.leaves(whole.state.online), jax.tree.leaves(resumed.state.online), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    for x, y in zip(
+        jax.tree.leaves(whole.state.priorities), jax.tree.leaves(resumed.state.priorities), strict=True
+    ):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 

@@ -8,9 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from irldrive.rl.config import DQNConfig
-from irldrive.rl.loop import vector_step
-from irldrive.rl.replay import replay_add, replay_init, replay_sample
-from irldrive.rl.state import init_train_state
+from irldrive.rl.dqn import init_train_state, vector_step
+from irldrive.rl.replay import batch_at, replay_add, replay_init, uniform_rows
 from irldrive.sim.core import observe
 from irldrive.sim.params import SimParams
 
@@ -40,7 +39,7 @@ def test_ring_buffer_appends_then_overwrites_the_oldest():
 
 def test_sampling_draws_only_stored_transitions_uniformly():
     r = _fill(replay_init(100, 13), 0, 5)
-    batch = replay_sample(r, jax.random.key(0), 5000)
+    batch = batch_at(r, uniform_rows(r, jax.random.key(0), 5000))
     drawn = np.asarray(batch.bins[:, 0])
     assert set(drawn.tolist()) == {0, 1, 2, 3, 4}  # never the empty slots
     counts = np.bincount(drawn, minlength=5)
@@ -48,8 +47,9 @@ def test_sampling_draws_only_stored_transitions_uniformly():
     # each drawn row is one whole transition
     i = np.asarray(batch.bins[:, 0])
     np.testing.assert_array_equal(np.asarray(batch.actions), i % 3)
-    np.testing.assert_array_equal(np.asarray(batch.terminated), i % 2 == 0)
-    np.testing.assert_array_equal(np.asarray(batch.next_bins[:, 0]), (i + 1) % 16)
+    np.testing.assert_array_equal(np.asarray(batch.terminated[:, 0]), i % 2 == 0)
+    np.testing.assert_array_equal(np.asarray(batch.next_bins[:, 0, 0]), (i + 1) % 16)
+    assert batch.next_bins.shape == (5000, 1, 13) and batch.done.shape == (5000, 1)  # n = 1: one layout
 
 
 def test_n_step_sampling_returns_the_same_roads_following_rows_and_only_complete_ones():
@@ -59,7 +59,7 @@ def test_n_step_sampling_returns_the_same_roads_following_rows_and_only_complete
     r = replay_init(12, 13)
     for step in range(5):
         r = _fill(r, 3 * step, 3)
-    batch = replay_sample(r, jax.random.key(1), 4000, n_step=3, stride=3)
+    batch = batch_at(r, uniform_rows(r, jax.random.key(1), 4000, span=6), n_step=3, stride=3)
     first = np.asarray(batch.bins[:, 0])
     assert set(first.tolist()) == set(range(3, 9))
     expected = (first[:, None] + 3 * np.arange(3)[None, :] + 1) % 16  # next_bins = bins + 1

@@ -12,12 +12,12 @@ import pytest
 
 from irldrive.errors import UserError
 from irldrive.rewards import handmade_weights
-from irldrive.rl import loop
-from irldrive.rl.checkpoint import load_checkpoint, load_q_network, save_checkpoint
+from irldrive.rl import dqn
+from irldrive.rl.checkpoint import load_checkpoint, load_q_network, load_session, save_checkpoint
 from irldrive.rl.monitor import read_metrics
 from irldrive.rl.network import init_q_network
 from irldrive.rl.policy import evaluate_greedy, greedy_policy_from_run
-from irldrive.rl.session import train
+from irldrive.rl.session import TrainResult, train
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import random_policy, rollout_episodes
 from irldrive.sim.scenarios import random_scenarios
@@ -28,12 +28,18 @@ W = handmade_weights(PARAMS)
 SMALL = TINY_DQN
 
 
-def _leaves(state):
-    plain = state._replace(key=jax.random.key_data(state.key))
-    return [np.asarray(x) for x in jax.tree.leaves(plain)]
+def _leaves(tree):
+    """The leaves of a TrainState, a network or a TrainResult (its state and selection), as NumPy."""
+    if isinstance(tree, TrainResult):
+        tree = (tree.state, tree.selection)
+    return [
+        np.asarray(jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x)
+        for x in jax.tree.leaves(tree)
+    ]
 
 
 def _assert_same(a, b):
+    """Equal bit for bit."""
     la, lb = _leaves(a), _leaves(b)
     assert len(la) == len(lb)
     for x, y in zip(la, lb, strict=True):
@@ -43,7 +49,7 @@ def _assert_same(a, b):
 def test_same_seed_same_result_and_another_seed_differs():
     a = train(SMALL, W, PARAMS)
     b = train(SMALL, W, PARAMS)
-    _assert_same(a.state, b.state)
+    _assert_same(a, b)
     assert int(a.state.n_updates) > 0 and int(a.state.replay.size) == 800
     c = train(dataclasses.replace(SMALL, seed=1), W, PARAMS)
     assert not np.array_equal(
@@ -51,23 +57,12 @@ def test_same_seed_same_result_and_another_seed_differs():
     )
 
 
-def test_a_falling_step_size_reaches_the_updates():
-    """learning_rate_end_fraction changes what the session learns (the schedule itself is checked
-    against optax in test_rl_learner); one extra compilation, of the tiny chunk."""
-    constant = train(SMALL, W, PARAMS)
-    falling = train(dataclasses.replace(SMALL, learning_rate_end_fraction=0.0), W, PARAMS)
-    assert int(falling.state.n_updates) == int(constant.state.n_updates) > 0
-    assert not np.array_equal(
-        np.asarray(falling.state.online.layers[0].weight), np.asarray(constant.state.online.layers[0].weight)
-    )
-
-
 def test_a_new_w_or_budget_reuses_the_compiled_chunk():
     train(SMALL, W, PARAMS)
-    traces = loop.TRACE_COUNTS["chunk"]
+    traces = dqn.TRACE_COUNTS["chunk"]
     other_w = np.random.default_rng(0).normal(size=PARAMS.n_features).astype(np.float32)
     result = train(dataclasses.replace(SMALL, seed=3, total_steps=400), other_w, PARAMS)
-    assert loop.TRACE_COUNTS["chunk"] == traces
+    assert dqn.TRACE_COUNTS["chunk"] == traces
     assert int(result.state.step) * SMALL.n_envs == 400
 
 
@@ -84,7 +79,7 @@ def test_killed_and_resumed_run_equals_the_uninterrupted_run(tmp_path):
     with pytest.raises(UserError, match="already holds"):
         train(cfg, W, PARAMS, out_dir=tmp_path)
     resumed = train(cfg, W, PARAMS, out_dir=tmp_path, resume=True)
-    _assert_same(whole.state, resumed.state)
+    _assert_same(whole, resumed)
     assert [r["env_steps"] for r in read_metrics(tmp_path / "metrics.jsonl")] == [400, 800, 1200]
     assert [r["env_steps"] for r in resumed.metrics] == [800, 1200]
     # the run's saved network is the final one, with the simulator it was trained in
@@ -94,6 +89,12 @@ def test_killed_and_resumed_run_equals_the_uninterrupted_run(tmp_path):
     )
     policy, params2 = greedy_policy_from_run(tmp_path)
     assert params == params2 == PARAMS and callable(policy)
+    # the public loaders take a path as str too
+    q_str, _, _ = load_q_network(str(tmp_path / "q_network.npz"))
+    state, weights = load_checkpoint(str(tmp_path / "checkpoints" / "latest.npz"), config=cfg, params=PARAMS)
+    _assert_same(q_str, q)
+    _assert_same(state, whole.state)
+    np.testing.assert_array_equal(weights, W)
 
 
 def test_resume_refuses_other_weights_or_config(tmp_path):
@@ -107,11 +108,24 @@ def test_resume_refuses_other_weights_or_config(tmp_path):
 
 
 def test_warm_start_continues_the_learner_in_a_new_session():
+    """continue_session keeps the networks, optimizer, replay and roads, restarts the session's
+    counters under a new key, and the new session's selection starts from the network it keeps."""
     first = train(SMALL, W, PARAMS)
     second = train(SMALL, -W, PARAMS, init=first.state)
     assert int(second.state.step) == int(first.state.step)  # a new session of the same budget
     assert int(second.state.replay.size) == 1600  # the old transitions are kept (relabelled by -W)
-    assert second.metrics[0]["updates"] > first.metrics[0]["updates"]
+    assert second.metrics[0]["updates"] > first.metrics[0]["updates"]  # no warm-up: the replay is full
+    warm = dqn.continue_session(first.state)
+    assert int(warm.step) == int(warm.n_updates) == 0
+    assert not np.array_equal(jax.random.key_data(warm.key), jax.random.key_data(first.state.key))
+    _assert_same(
+        warm._replace(key=first.state.key, step=first.state.step, n_updates=first.state.n_updates),
+        first.state,
+    )
+    adam = jax.tree.leaves(warm.opt_state)[0]
+    assert int(adam) == int(first.state.n_updates)  # Adam's step count carries over
+    again = train(SMALL, -W, PARAMS, init=first.state)
+    _assert_same(second, again)
 
 
 def test_a_short_run_learns_to_keep_off_the_walls():
@@ -138,7 +152,7 @@ def test_bad_weights_are_one_line_user_errors():
 def test_a_checkpoint_or_network_of_another_shape_is_a_user_error(tmp_path):
     result = train(dataclasses.replace(SMALL, total_steps=400), W, PARAMS, out_dir=tmp_path)
     path = tmp_path / "ckpt.npz"
-    save_checkpoint(path, result.state, weights=W, config=SMALL, params=PARAMS)
+    save_checkpoint(path, result.state, selection=result.selection, weights=W, config=SMALL, params=PARAMS)
     with pytest.raises(UserError, match=r"hidden layers \[32, 32\].*\[16, 16\]"):
         load_checkpoint(path, config=dataclasses.replace(SMALL, hidden=(16, 16)), params=PARAMS)
     with pytest.raises(UserError, match="n_envs"):
@@ -149,26 +163,6 @@ def test_a_checkpoint_or_network_of_another_shape_is_a_user_error(tmp_path):
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
     with pytest.raises(UserError, match=r"junk\.npz"):
         load_checkpoint(tmp_path / "junk.npz", config=SMALL, params=PARAMS)
-
-
-def test_a_quantile_session_is_deterministic_saves_its_quantiles_and_refuses_another_count(tmp_path):
-    """QR-DQN (`dqn.quantiles`) through the whole session: the loop, the saved network and its
-    checkpoint (one more compilation of the tiny chunk)."""
-    cfg = dataclasses.replace(SMALL, quantiles=4, total_steps=400)
-    a = train(cfg, W, PARAMS, out_dir=tmp_path)
-    b = train(cfg, W, PARAMS)
-    _assert_same(a.state, b.state)
-    assert int(a.state.n_updates) > 0 and a.q_network.quantiles == 4 and a.q_network.n_actions == 3
-    q, saved, _ = load_q_network(tmp_path / "q_network.npz")
-    assert saved.quantiles == 4 and q.quantiles == 4
-    bins = np.zeros((2, 13), np.int32)
-    np.testing.assert_array_equal(q.quantiles_from_bins(bins), a.q_network.quantiles_from_bins(bins))
-    path = tmp_path / "ckpt.npz"
-    save_checkpoint(path, a.state, weights=W, config=cfg, params=PARAMS)
-    with pytest.raises(UserError, match=r"4 quantiles per action.*asks for 0"):
-        load_checkpoint(path, config=dataclasses.replace(cfg, quantiles=0), params=PARAMS)
-    with pytest.raises(UserError, match="quantiles"):
-        train(SMALL, W, PARAMS, init=a.q_network)
 
 
 def test_the_update_budget_the_config_announces_is_the_one_made():
@@ -250,7 +244,7 @@ def test_the_session_result_is_the_validation_best_chunk_network():
     chunk, name, score = max(reversed(candidates), key=lambda c: c[2])  # ties: the later one
     assert [r["validation_best"] for r in result.metrics if r["validation_best"]][-1] == name
     assert result.metrics[chunk]["validation_best"] == name
-    assert np.asarray(result.state.best_score) == pytest.approx(score, rel=1e-6)
+    assert np.asarray(result.selection.best_score) == pytest.approx(score, rel=1e-6)
     # the validation roads are those of the training traffic (dense by default)
     roads = cfg.training_params(PARAMS)
     again = greedy_validation(result.q_network, W, roads, episodes=20, seed=cfg.validation_seed)
@@ -261,7 +255,7 @@ def test_the_session_result_is_the_validation_best_chunk_network():
         )
     by_return = train(dataclasses.replace(cfg, validation_metric="return"), W, PARAMS)
     assert _candidates(by_return.metrics) == candidates  # the same session, chosen otherwise
-    assert np.asarray(by_return.state.best_score) == pytest.approx(
+    assert np.asarray(by_return.selection.best_score) == pytest.approx(
         (0.0, max(c[2][1] for c in candidates)), rel=1e-6
     )
     online_only = train(dataclasses.replace(cfg, snapshot_average=0.0), W, PARAMS)
@@ -270,8 +264,6 @@ def test_the_session_result_is_the_validation_best_chunk_network():
 
 def test_the_average_blends_each_chunk_network_into_the_last_average(tmp_path):
     """average <- (1 - a) average + a online after each chunk, from the session's first network."""
-    from irldrive.rl.state import init_train_state
-
     cfg = dataclasses.replace(SMALL, total_steps=800, snapshot_average=0.25)  # 2 chunks
 
     def stop_after_first_chunk(record):
@@ -279,16 +271,16 @@ def test_the_average_blends_each_chunk_network_into_the_last_average(tmp_path):
 
     with pytest.raises(KeyboardInterrupt):
         train(cfg, W, PARAMS, out_dir=tmp_path, on_chunk=stop_after_first_chunk)
-    after_one, _ = load_checkpoint(tmp_path / "checkpoints" / "latest.npz", config=cfg, params=PARAMS)
+    after_one, kept, _ = load_session(tmp_path / "checkpoints" / "latest.npz", config=cfg, params=PARAMS)
     done = train(cfg, W, PARAMS, out_dir=tmp_path, resume=True)
-    first = init_train_state(cfg, cfg.training_params(PARAMS)).online
+    first = dqn.init_train_state(cfg, cfg.training_params(PARAMS)).online
 
     def blend(average, online):
         return jax.tree.map(lambda m, o: 0.75 * m + 0.25 * o, average, online)
 
     for got, want in (
-        (after_one.average_online, blend(first, after_one.online)),
-        (done.state.average_online, blend(after_one.average_online, done.state.online)),
+        (kept.average, blend(first, after_one.online)),
+        (done.selection.average, blend(kept.average, done.state.online)),
     ):
         for g, e in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
             np.testing.assert_allclose(np.asarray(g), np.asarray(e), rtol=1e-5, atol=1e-6)
