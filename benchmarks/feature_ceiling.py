@@ -53,8 +53,7 @@ def _measure(args: argparse.Namespace) -> None:
 
     from irldrive.baselines.dagger import DaggerRound, dagger
     from irldrive.experts.scripted import ScriptedStyle, scripted_policy
-    from irldrive.rewards import handmade_weights
-    from irldrive.rl.learner import linear_reward
+    from irldrive.rewards import handmade_weights, linear_reward
     from irldrive.rl.policy import evaluate_greedy, greedy_policy, load_run_network
     from irldrive.sim.params import SimParams
     from irldrive.sim.rollout import Policy, rollout_episodes

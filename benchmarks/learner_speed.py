@@ -19,13 +19,14 @@ forward pass on s' (2 x forward), the weight gradients of every layer (1 x forwa
 gradients of every layer but the first (whose input is data): B * (3 F + 2 sum_{l>=2} n_in n_out),
 F = 2 sum_l n_in n_out. Adam, the sampling and the loss are left out, so the floor is optimistic.
 
-Needs the `bench` extra (stable-baselines3 and a CPU PyTorch). Machines are shared and noisy: read
+Step 2 needs the `bench` extra (stable-baselines3 and a CPU PyTorch) and is skipped without it. Machines are shared and noisy: read
 the ratio, not the absolute figures.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import itertools
 import json
 import math
@@ -39,9 +40,9 @@ import numpy as np
 from irldrive.cpu_threads import limit_xla_threads
 from irldrive.rewards import handmade_weights
 from irldrive.rl.config import DQNConfig
-from irldrive.rl.learner import adam_init, update_step
+from irldrive.rl.dqn import optimizer, update
 from irldrive.rl.network import init_q_network, network_flops
-from irldrive.rl.replay import replay_add, replay_init, replay_sample
+from irldrive.rl.replay import batch_at, replay_add, replay_init, uniform_rows
 from irldrive.rl.session import train
 from irldrive.sim.params import SimParams
 
@@ -67,7 +68,9 @@ def _matmul_runner(n: int = 1024, repeats: int = 20) -> tuple[Callable[[], None]
 
 def _update_runner(batch: int, params: SimParams, n: int = 2000) -> Callable[[], None]:
     """A compiled scan of `n` DQN updates at `batch`, each sampling from a full replay."""
-    config = DQNConfig(hidden=HIDDEN, batch_size=batch, buffer_size=10_000, n_step=1)
+    config = DQNConfig(
+        hidden=HIDDEN, batch_size=batch, buffer_size=10_000, n_step=1, prioritized_replay=False
+    )
     k = jax.random.key(0)
     online = init_q_network(k, n_features=params.n_features, n_actions=3, hidden=HIDDEN, n_bins=params.n_bins)
     target = jax.tree.map(jnp.copy, online)
@@ -84,13 +87,13 @@ def _update_runner(batch: int, params: SimParams, n: int = 2000) -> Callable[[],
     def run(online, opt_state):
         def body(carry, key):
             online, opt_state = carry
-            batch_ = replay_sample(replay, key, batch)
-            online, opt_state, info = update_step(online, target, opt_state, batch_, w, config)
+            batch_ = batch_at(replay, uniform_rows(replay, key, batch))
+            online, opt_state, info = update(online, target, opt_state, batch_, w, jnp.ones(batch), config)
             return (online, opt_state), info.loss
 
         return jax.lax.scan(body, (online, opt_state), jax.random.split(jax.random.key(2), n))
 
-    opt_state = adam_init(online)
+    opt_state = optimizer(config).init(online)
     jax.block_until_ready(run(online, opt_state))
     return lambda: jax.block_until_ready(run(online, opt_state))
 
@@ -217,6 +220,7 @@ def main() -> None:
         default="1",
         help="cores XLA splits a kernel over, as the irldrive command (default 1; 'all': every core)",
     )
+    ap.add_argument("--rounds", type=int, default=7, help="interleaved timings of the update and the floor")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     args = ap.parse_args()
     xla_threads = limit_xla_threads(None if args.xla_threads == "all" else int(args.xla_threads))
@@ -229,14 +233,16 @@ def main() -> None:
         n_envs=args.n_envs,
         params=params,
     )
-    theirs = sb3_speed(
-        args.sb3_steps,
-        batch=args.batch,
-        updates_per_step=args.updates_per_step,
-        params=params,
-        threads=args.torch_threads,
-    )
-    per_update, rate = update_against_floor(params)
+    theirs = None  # without the `bench` extra, irldrive's figures alone
+    if importlib.util.find_spec("stable_baselines3") is not None:
+        theirs = sb3_speed(
+            args.sb3_steps,
+            batch=args.batch,
+            updates_per_step=args.updates_per_step,
+            params=params,
+            threads=args.torch_threads,
+        )
+    per_update, rate = update_against_floor(params, rounds=args.rounds)
     flops = update_flops(32, params)
     floor = flops / rate
     result = {
@@ -245,7 +251,7 @@ def main() -> None:
         "batch_size": args.batch,
         "irldrive": ours,
         "sb3": theirs,
-        "ratio_vs_sb3": ours["env_steps_per_s"] / theirs["env_steps_per_s"],
+        "ratio_vs_sb3": None if theirs is None else ours["env_steps_per_s"] / theirs["env_steps_per_s"],
         "update_batch32_cpu_us": per_update * 1e6,
         "update_flops": flops,
         "matmul_gflops_per_core": rate / 1e9,
@@ -260,11 +266,15 @@ def main() -> None:
         f"XLA on {xla_threads} core(s)"
     )
     for name, r in (("irldrive", ours), ("stable-baselines3", theirs)):
+        if r is None:
+            print(f"  {name:18s} not installed (pip install 'irldrive[bench]')")
+            continue
         print(
             f"  {name:18s} {r['env_steps_per_s']:10,.0f} env steps/s {r['updates_per_s']:9,.0f} updates/s "
             f"({r['env_steps']:,} steps in {r['seconds']:.1f} s)"
         )
-    print(f"  ratio irldrive / SB3: {result['ratio_vs_sb3']:.1f}x")
+    if theirs is not None:
+        print(f"  ratio irldrive / SB3: {result['ratio_vs_sb3']:.1f}x")
     print(
         f"compiled update at batch 32: {per_update * 1e6:.0f} CPU-us ({1 / per_update:,.0f}/s per core); "
         f"floor {flops / 1e6:.1f} MFLOP / {rate / 1e9:.1f} GFLOP/s per core = {floor * 1e6:.0f} us "
