@@ -55,8 +55,7 @@ def _measure(args: argparse.Namespace) -> None:
     from irldrive.eval.evaluation import evaluate
     from irldrive.eval.rollouts import greedy_policy, load_run_network
     from irldrive.experts.scripted import ScriptedStyle, scripted_policy
-    from irldrive.rewards import handmade_weights
-    from irldrive.rl.learner import linear_reward
+    from irldrive.rewards import handmade_weights, linear_reward
     from irldrive.sim.params import SimParams
     from irldrive.sim.rollout import Policy, rollout_episodes
     from irldrive.sim.scenarios import seeded_road_batches

@@ -14,7 +14,7 @@ import numpy as np
 
 from irldrive.eval.collisions import struck_car
 from irldrive.rl.config import DQNConfig
-from irldrive.rl.state import init_train_state
+from irldrive.rl.dqn import init_train_state
 from irldrive.sim.params import SimParams
 from irldrive.sim.scenarios import random_scenarios
 

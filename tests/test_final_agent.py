@@ -14,7 +14,7 @@ from irldrive.experiment import load_experiment
 from irldrive.irl import final_agent, loop
 from irldrive.irl.core import unit_reward
 from irldrive.rl.checkpoint import save_q_network
-from irldrive.rl.state import init_train_state
+from irldrive.rl.dqn import init_train_state
 from irldrive.runfiles import CHECKPOINT_DIR, CHECKPOINT_FILE
 
 D = 208

@@ -20,7 +20,7 @@ import numpy as np
 
 from irldrive import runfiles
 from irldrive.errors import UserError
-from irldrive.rl.learner import linear_reward  # MERGE: irldrive.rewards
+from irldrive.rewards import linear_reward
 from irldrive.rl.network import QNetwork
 from irldrive.sim.core import Observation
 from irldrive.sim.params import SimParams

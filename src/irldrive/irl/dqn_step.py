@@ -16,9 +16,9 @@ from irldrive.errors import UserError
 from irldrive.eval.rollouts import rollout_greedy
 from irldrive.rl.checkpoint import load_checkpoint
 from irldrive.rl.config import DQNConfig
+from irldrive.rl.dqn import TrainState, init_train_state
 from irldrive.rl.network import QNetwork
 from irldrive.rl.session import train
-from irldrive.rl.state import TrainState, init_train_state
 from irldrive.runfiles import CHECKPOINT_DIR, CHECKPOINT_FILE
 from irldrive.sim.params import SimParams
 from irldrive.sim.scenarios import random_scenarios
@@ -91,15 +91,11 @@ class RolloutMu:
     episodes: int
     seed: int
     gamma: float
-    absorbing: bool = False
-    """Count a collision state as absorbing (`DQNConfig.absorbing_collisions`)."""
 
     def __call__(self, q: QNetwork, i: int) -> tuple[np.ndarray, np.ndarray, float]:
         k_init, k_run = jax.random.split(jax.random.fold_in(jax.random.key(self.seed), 1000 + i))
         initial = random_scenarios(k_init, self.episodes, self.params)
         batch = rollout_greedy(q, k_run, initial, self.params)
-        mu, se = feature_expectations_from_batch(
-            batch, gamma=self.gamma, n_bins=self.params.n_bins, absorbing=self.absorbing
-        )
+        mu, se = feature_expectations_from_batch(batch, gamma=self.gamma, n_bins=self.params.n_bins)
         crash = float(np.mean(np.asarray(batch.collision)))
         return np.asarray(mu, np.float64), np.asarray(se, np.float64), crash

@@ -60,7 +60,6 @@ def rollout_mu(config: ExperimentConfig) -> RolloutMu:
         episodes=config.irl.mu_episodes,
         seed=config.irl.seed,
         gamma=config.dqn.gamma,
-        absorbing=config.dqn.absorbing_collisions,
     )
 
 

@@ -1,12 +1,13 @@
-"""Deep Q-Network on the reward w·phi: network, replay, TD learning, the jitted loop, checkpoints.
+"""Deep Q-Network on the reward w·phi: the algorithm (`dqn`), its network, replay, sessions and files.
 
-Entry point: `train(config, weights, params, ...) -> TrainResult`; its greedy policy drives in
-`irldrive.eval` (`rollouts.greedy_policy`, `evaluation.evaluate`).
+Entry points: `train(config, weights, params, ...) -> TrainResult`; `init_train_state(config, params)`
+for a fresh learner. Its greedy policy drives in `irldrive.eval` (`rollouts.greedy_policy`,
+`evaluation.evaluate`).
 """
 
 from irldrive.rl.config import DQNConfig
+from irldrive.rl.dqn import TrainState, init_train_state
 from irldrive.rl.network import QNetwork
 from irldrive.rl.session import TrainResult, train
-from irldrive.rl.state import TrainState
 
-__all__ = ["DQNConfig", "QNetwork", "TrainResult", "TrainState", "train"]
+__all__ = ["DQNConfig", "QNetwork", "TrainResult", "TrainState", "init_train_state", "train"]
