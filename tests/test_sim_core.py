@@ -9,6 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from irldrive.config import from_dict
+from irldrive.errors import UserError
 from irldrive.sim import SimParams, reset, step, step_autoreset
 from irldrive.sim.rollout import random_policy, rollout_episodes, straight_policy
 from irldrive.sim.scenarios import SCENARIO_NAMES, fixed_scenario, random_scenarios, stack_states
@@ -187,6 +189,6 @@ def test_params_are_hashable_and_derived_values_follow() -> None:
     assert P.sensor_range == pytest.approx(38.4)
     assert P.bin_width == pytest.approx(2.4)
     assert P.n_features == 208
-    assert SimParams.from_dict(P.to_dict()) == P
-    with pytest.raises(ValueError, match="unknown key"):
-        SimParams.from_dict({"lanes": 3})
+    assert from_dict(SimParams, P.to_dict(), where="sim") == P
+    with pytest.raises(UserError, match="unknown key"):
+        from_dict(SimParams, {"lanes": 3}, where="sim")

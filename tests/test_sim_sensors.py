@@ -10,6 +10,7 @@ import numpy as np
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
+from irldrive.config import from_dict
 from irldrive.sim import SimParams, SimState
 from irldrive.sim.sensors import distance_bins, features_from_bins, sensor_distances
 from tests.reference_geometry import point_line_distance, ray_distance, rectangle_corners
@@ -118,7 +119,7 @@ def test_sensor_targets_are_checked() -> None:
         SimParams(sensor_targets=("cars", "walls"))
     with pytest.raises(ValueError, match="expected each of 'all', 'cars', 'walls', got 'trees'"):
         SimParams(sensor_targets=("trees",) * 13)
-    assert SimParams.from_dict(TYPED.to_dict()) == TYPED and TYPED.n_features == 416
+    assert from_dict(SimParams, TYPED.to_dict(), where="sim") == TYPED and TYPED.n_features == 416
 
 
 def test_empty_road_centre_lane_readings() -> None:

@@ -2,11 +2,15 @@
 
 Each section is a frozen dataclass that validates itself in `__post_init__`. Loading refuses unknown
 keys and values of the wrong type, naming the file and the field, so a typo never passes silently.
+The configs that ship with irldrive (the paper's experiment, the DQN presets) are TOML files in
+`irldrive/configs/` (the repository's `configs/`), read by `shipped_config` and `preset`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import json
 import tomllib
 import types
 import typing
@@ -18,6 +22,33 @@ import tomli_w
 from irldrive.errors import UserError
 
 T = TypeVar("T")
+
+SHIPPED_CONFIGS = Path(__file__).resolve().parent / "configs"
+"""The configs that ship with irldrive, as package data: paper.toml, typed_sensors.toml, quick.toml
+and dqn/*.toml (the DQN presets)."""
+
+
+def shipped_config(name: str) -> Path:
+    """The path of a shipped config by name without `.toml`, e.g. "paper" or "dqn/irl_step"."""
+    path = SHIPPED_CONFIGS / f"{name}.toml"
+    if not path.is_file():
+        known = sorted(
+            p.relative_to(SHIPPED_CONFIGS).with_suffix("").as_posix() for p in SHIPPED_CONFIGS.rglob("*.toml")
+        )
+        raise UserError(f"no shipped config {name!r} (known: {', '.join(known)})")
+    return path
+
+
+@functools.cache
+def preset(cls: type[T], name: str, section: str) -> T:
+    """The one section of a shipped preset file as a typed config, e.g.
+    `preset(DQNConfig, "dqn/final_agent", "dqn")`; a preset holds that section only."""
+    path = shipped_config(name)
+    data = read_toml(path)
+    table = data.get(section)
+    if set(data) != {section} or not isinstance(table, dict):
+        raise UserError(f"{path}: a preset holds one [{section}] table and nothing else")
+    return from_dict(cls, table, where=f"{path} [{section}]")
 
 
 def _type_name(tp: Any) -> str:
@@ -177,6 +208,18 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
                 raise UserError(f"--set {text!r}: {part!r} is not a section")
             node = child
         node[path[-1]] = value
+    return out
+
+
+def table_overrides(data: dict[str, Any], prefix: str = "") -> list[str]:
+    """A (TOML) dict as `section.field=value` overrides, one per value: {"irl": {"iterations": 2}} ->
+    ["irl.iterations=2"]. Applying them to a config lays `data` over it."""
+    out: list[str] = []
+    for key, value in data.items():
+        if isinstance(value, dict):
+            out += table_overrides(value, f"{prefix}{key}.")
+        else:
+            out.append(f"{prefix}{key}={json.dumps(value)}")
     return out
 
 

@@ -1,22 +1,12 @@
 """How many cores XLA's CPU backend splits a kernel over: one, by default, for the `irldrive` command.
 
-XLA cuts every elementwise kernel (and the matmuls) into one piece per core of the process's affinity
-mask. irldrive's kernels are small (a 60k-parameter Adam step, 32- and 64-row matmuls, 16 roads), and
-the cut costs more than it gains: on a two-core machine `irldrive train --reward handmade` trained in
-13.0 s on one core against 24.3 s on both, and one compiled DQN update took 220 us of CPU against
-522 us. One thread also makes a run's numbers independent of the machine's core count (a split
-changes the order of floating-point sums). Big batches can gain from more cores, so
-`benchmarks/sim_speed.py`, which times the simulator at up to 4096 roads, does not call this.
-
-JAX has no option for it; the answer of its maintainers is the affinity mask, which XLA reads once,
-when it creates its CPU client (jax-ml/jax#1539). So `limit_xla_threads` narrows the mask, creates
-the client, and restores the mask: Python, NumPy and the window keep every core.
-
-IRLDRIVE_CPU_THREADS = N (a positive integer) or "all" overrides the default of 1.
-
-With the spare cores, `irldrive reproduce` and `irldrive irl` run helper processes beside the run
-(`irldrive.warm_up`, `irldrive.irl.final_ahead`); IRLDRIVE_HELPERS=off keeps everything in the one
-process.
+irldrive's kernels are small (a 60k-parameter Adam step, 32- and 64-row matmuls, 16 roads), and
+splitting them over cores costs more than it gains; one thread also makes a run's numbers independent
+of the machine's core count (a split changes the order of floating-point sums). JAX has no option
+for it, and XLA sizes its thread pool by the process's affinity mask when it creates its CPU client
+(jax-ml/jax#1539), so `limit_xla_threads` narrows the mask, creates the client, and restores the
+mask: Python, NumPy and the window keep every core. IRLDRIVE_CPU_THREADS = N or "all" overrides the
+default of 1.
 """
 
 from __future__ import annotations
@@ -28,7 +18,6 @@ import jax
 from irldrive.errors import UserError
 
 ENV_VAR = "IRLDRIVE_CPU_THREADS"
-HELPERS_VAR = "IRLDRIVE_HELPERS"
 
 _chosen: int | None = None
 
@@ -72,15 +61,3 @@ def limit_xla_threads(threads: int | None, *, offset: int = 0) -> int:
 def xla_threads() -> int | None:
     """The cores given to XLA by `limit_xla_threads`, None if it has not run."""
     return _chosen
-
-
-def helpers_allowed() -> bool:
-    """False when $IRLDRIVE_HELPERS is "off" (or "0", "no", "false"): no helper processes."""
-    return os.environ.get(HELPERS_VAR, "").strip().lower() not in ("off", "0", "no", "false")
-
-
-def spare_cores(threads: int | None) -> bool:
-    """Whether the affinity mask holds another `threads` cores beside this process's XLA threads
-    (`threads`: `xla_threads()`; None, XLA on every core, has none to spare)."""
-    cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
-    return threads is not None and len(cores) >= 2 * threads

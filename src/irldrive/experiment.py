@@ -1,26 +1,12 @@
 """ExperimentConfig: the whole configuration of an IRL experiment, one TOML file with a section per
-part ([sim], [demos], [dqn], [irl], [final], [eval]); every field can be overridden with
-`--set section.field=v`.
+part ([sim], [demos], [dqn], [irl], [final], [eval]; configs/paper.toml); every field can be
+overridden with `--set section.field=v`. The DQN sections start from the shipped presets
+(configs/dqn/irl_step.toml for [dqn], final_agent.toml for [final.dqn]).
 
-What one "DQN iteration" is. The paper runs "6 IRL iterations with 3000 inner loop iterations each"
-without saying what an inner iteration holds. We read it as one iteration of the DQN algorithm of
-Mnih et al.: act in the environment, store the transitions, update the network on minibatches. Our
-environment is a batch of `dqn.n_envs` = 16 roads stepped together, so one iteration adds 16
-transitions; it then makes `dqn.gradient_steps` = 4 updates on minibatches of 64. `irl.rl_iterations`
-= 3000 thus gives 48,000 transitions and 12,000 updates per IRL iteration, each transition replayed
-16 times on average. With one update per iteration the final agent collided in 71% of the held-out
-scenarios, with four in 31.5% (one seed each, `irldrive reproduce --set dqn.gradient_steps=1|4`, measured
-before passed cars left the road and before the 5-step targets);
-four still fit the 3-minute budget. Reading an iteration as one episode (3000 episodes of up to 300
-steps) would be about 20 times the work.
-
-The updates use 5-step targets (`dqn.n_step` = 5; plain DQN is 1). Over seeds 0-2 the final agent
-collided in 13.0%, 8.5% and 13.5% of the held-out scenarios (largest Table 1 gaps 0.315, 0.088,
-0.396; XLA on one core, 2026-12-14); eight updates per iteration instead of four gave no clear gain
-(16.5% and 10.5%, gaps 0.158 and 0.397, seeds 0-1). On the hand-made reward the 5-step targets were
-better (see `DQNConfig.n_step`). Minibatches of 256 instead of 64 (2026-12-16, `irl.seed` 1 and 2):
-collisions 6.0% and 12.0% against 13.0% and 24.5%, but largest gaps 0.342 and 0.597 against 0.315
-and 0.119, and each IRL iteration 3-4x slower (past the 3-minute budget), so 64 stays.
+One "DQN iteration" of the paper's "6 IRL iterations with 3000 inner loop iterations each" is one
+iteration of Mnih et al.'s algorithm: one vector step of `dqn.n_envs` roads (n_envs transitions), then
+`dqn.gradient_steps` updates. So an RL step is `irl.rl_iterations` vector steps (`rl_steps` env
+steps), and `[dqn]` has no `total_steps` (docs/paper_run.md).
 """
 
 from __future__ import annotations
@@ -29,58 +15,36 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from irldrive.config import apply_overrides, from_dict, read_toml, to_dict
+from irldrive.config import apply_overrides, from_dict, preset, read_toml, to_dict
 from irldrive.errors import UserError
 from irldrive.experts.scripted import ScriptedStyle
 from irldrive.rl.config import DQNConfig
 from irldrive.sim.params import SimParams
 
-IRL_DQN = DQNConfig(gradient_steps=4, n_step=5, target_update_interval=250, tau=1.0).for_given_mdp()
-"""The IRL step's DQN: 4 updates per iteration, 5-step targets, a hard target copy every 250 updates,
-trained in the demonstrations' own traffic and choosing its chunk network by the return under w
-alone (`DQNConfig.for_given_mdp`): Algorithm 1's RL step solves the MDP whose feature expectations
-it matches, for the reward it is given. With DQNConfig's choice instead (the fewest validation collisions first, the average of
-the chunk networks a candidate: `--set dqn.validation_metric=collisions --set
-dqn.snapshot_average=0.3`, seeds 0-4 as below, 2026-12-17) the final agent collided in
-9.0/7.5/4.5/8.0/6.5% (mean 7.1% against 9.4%) with largest Table 1 gaps 0.156/0.519/0.468/0.162/
-0.154 (three within the paper's 0.209, as without); the default seeds 4.5% and 0.415 (against 7.0%
-and 0.155): within the seed-to-seed spread. With DQNConfig's dense training traffic instead (`--set
-dqn.dense_training_traffic=true`, seeds 0-4 as below, 2026-12-17) the final agent collided in
-11.5/4.5/5.0/4.0/13.0% (mean 7.6% against 9.4%), with largest Table 1 gaps 0.413/0.377/0.170/0.227/
-0.102 (two within the paper's 0.209, against three): within the seed-to-seed spread either way.
-DQNConfig's Polyak default (better for `irldrive train` on the hand-made reward) measured on the paper
-run, seeds 0/1: collisions 10.5/9.0%, largest Table 1 gaps 0.403/0.132, against 13.0/8.5% and
-0.315/0.088 with hard copies: no clear gain, and every IRL and benchmark figure of the README is
-measured with hard copies. The rest are DQNConfig's defaults: prioritised replay, Huber delta 10 and
-the validation-best chunk network (by return) as each iteration's policy. On the paper run over seeds 0-4
-(`--set dqn.seed=S --set irl.seed=S`, a 2-core AMD EPYC, 2026-12-17) the final agent collided in
-7.0/13.5/12.0/10.0/4.5% (largest Table 1 gaps 0.584/0.235/0.174/0.144/0.153), against
-12/26/40/12/12% (0.132/0.271/0.411/0.623/0.233) with the earlier uniform replay, Huber delta 1 and
-last network."""
 
-FINAL_DQN = DQNConfig(learning_rate=1e-3)
-"""The final agent's DQN: `irldrive train`'s defaults at twice its Adam step size. The learned
-rewards need it and the hand-made one does not. On the five seeds' w(6) of the paper run (`irldrive
-train --weights .../iterations/06/weights.npy --set dqn.seed=S --eval-episodes 1000`, S = 0..4,
-1,000 test roads each, 2026-12-18, a 2-core AMD EPYC) the mean share of roads with a collision fell
-with the step size: 4.8% at 2.5e-4, 3.6% at 5e-4 (3.3/2.6/3.3/4.0/5.0%), 2.5% at 7e-4, 2.1% at 1e-3
-(3.6/1.0/1.5/1.8/2.4%), 2.0% at 1.5e-3, 1.7% at 2e-3; on five seeds chosen after (S = 5..9) 3.3% at
-5e-4 against 1.4% at 1e-3, fewer on every seed. A step size falling linearly over the session
-(`learning_rate_end_fraction`) gave 1.2% from 2e-3 to 5e-4 on S = 0..4 (1.2% to 2.5e-4, 1.5% from
-3e-3 to 2.5e-4, 1.7% from 1e-3 to 2.5e-4, 2.5% from 1e-3 to 0) but 1.6% on S = 5..9, where 1e-3
-gave 1.4%: over the ten seeds 1.4% against 1.7%, within their spread, so the constant step stays.
-Twice the budget at 5e-4 gave 1.2% on S = 0..4 for twice the time (at 1e-3 1.6%), two updates per
-vector step 2.3% (1.6 times the time), a longer exploration (`exploration_fraction=0.6`) 4.2%. On the
-hand-made reward 1e-3 gains nothing (seeds 0-9: a mean of 98.9% collision-free against 99.1% at
-5e-4), so `irldrive train` keeps 5e-4; nor does the loop's RL step gain from 1e-3 (the README's
-five-seed table). A reading of why (not measured further): the DQN must climb to the learned
-rewards' Q-values (returns of ~450 per 300-step validation episode, about 1.5 a step, Q near 150)
-from near 0, about twice the hand-made reward's, and Adam's steps are of a size set by the step
-size, not by the gradient's scale."""
+def irl_step_dqn() -> DQNConfig:
+    """The IRL step's DQN preset (configs/dqn/irl_step.toml); its total_steps is not read."""
+    return preset(DQNConfig, "dqn/irl_step", "dqn")
+
+
+def final_agent_dqn() -> DQNConfig:
+    """The final agent's DQN preset (configs/dqn/final_agent.toml)."""
+    return preset(DQNConfig, "dqn/final_agent", "dqn")
 
 
 def _positive_int(value: object) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
+
+def _check_method(name: str) -> None:
+    """ValueError naming the known methods unless `name` is an IRL method."""
+    # TODO(lead): the IRL registry replaces this shim: call irldrive.irl.methods.get_method(name)
+    # (its unknown-name error, turned into a ValueError here) and delete _KNOWN_METHODS.
+    if name not in _KNOWN_METHODS:
+        raise ValueError(f"unknown IRL method {name!r} (known: {', '.join(_KNOWN_METHODS)})")
+
+
+_KNOWN_METHODS = ("projection", "max_margin", "mwal")
 
 
 @dataclass(frozen=True)
@@ -103,34 +67,29 @@ class DemosConfig:
 class IRLConfig:
     """The outer loop (Algorithm 1 and its variants)."""
 
-    method: Literal["projection", "max_margin", "mwal"] = "projection"
-    """Weight update: Abbeel & Ng's projection (the paper's Algorithm 1), their max-margin QP, or
-    Syed & Schapire's multiplicative weights (MWAL; its final policy is always the uniform mixture)."""
+    method: str = "projection"
+    """The weight update, by its name in the IRL registry: "projection" (the paper's Algorithm 1),
+    "max_margin" (Abbeel & Ng's QP) or "mwal" (Syed & Schapire; its final policy is the uniform
+    mixture of its rounds)."""
     iterations: int = 6
     """IRL iterations, i.e. RL steps (the paper: 6)."""
     epsilon: float = 0.005
     """Stop once t = ||mu_E - mu_bar|| <= epsilon (feature expectations scaled by 1 - gamma)."""
     rl_iterations: int = 3000
-    """DQN iterations per IRL iteration (the paper: 3000); see the module docstring."""
+    """DQN iterations (vector steps of dqn.n_envs roads) per RL step (the paper: 3000)."""
     warm_start: bool = True
     """Each RL step continues from the previous Q-network ("update the DQN", step 5)."""
     mu_episodes: int = 256
     """Rollouts of each greedy policy to estimate its feature expectations mu(i)."""
     final_policy: Literal["last", "closest", "mixture"] = "last"
-    """Which policy the loop returns, and whose reward the final agent trains on (`[final]`): the last
-    one (the paper), the one whose mu is nearest mu_E (Abbeel & Ng), or their mixture with the
-    weights of the nearest convex combination (evaluated exactly through the linearity of
-    expectations over the component policies; no single reward, so `final.retrain = false`)."""
+    """Which policy the loop returns, and whose reward the final agent trains on: the last one (the
+    paper), the one whose mu is nearest mu_E (Abbeel & Ng), or the nearest convex combination of them
+    (no single reward, so `final.retrain = false`)."""
     seed: int = 1
     """Seed of pi(0), the RL steps and the rollouts for mu(i) (the demos use their own)."""
-    reward_shift: Literal["none", "nonnegative"] = "none"
-    """What the RL step trains on: w itself (the paper), or w with each sensor's weights shifted so
-    that their minimum is 0 (`irldrive.irl.updates.nonnegative_reward`). Every state has one active
-    bin per sensor, so the shift lowers every step's reward by the same constant: no policy changes in
-    an endless episode, but as a collision ends the episode, surviving is then never worse than
-    crashing (the expert never crashes). The IRL updates and weights.npy keep the unshifted w."""
 
     def __post_init__(self) -> None:
+        _check_method(self.method)
         for name in ("iterations", "rl_iterations", "mu_episodes"):
             if not _positive_int(getattr(self, name)):
                 raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
@@ -140,20 +99,15 @@ class IRLConfig:
 
 @dataclass(frozen=True)
 class FinalAgentConfig:
-    """The agent the experiment evaluates (`[final]`). The paper, section 3b: "We trained the DQN using
-    the rewards computed by the final weights. Then, we let the agent drive": after the loop, a fresh
-    DQN is trained on the reward of the final policy's RL step (w(6) for `irl.final_policy = "last"`,
-    shifted as the loop's with `irl.reward_shift`), with `irldrive train`'s DQN at twice its step size
-    (`dqn`, `FINAL_DQN`: 800,000 env steps), and that DQN is the final agent; the loop's own policy is
-    evaluated beside it (`loop_agent` in evaluation.json). On the paper run over seeds 0-4 the
-    retrained agent collided in 2.0% of the held-out scenarios on average (3.8% at `irldrive train`'s
-    step size) against the loop's pi(6)'s 9.4% (`irldrive.irl.final_agent` gives the figures)."""
+    """The agent the experiment evaluates (`[final]`): with `retrain`, a fresh `irldrive train` run
+    on the reward of the loop's final policy (the paper, section 3b: "We trained the DQN using the
+    rewards computed by the final weights. Then, we let the agent drive"), with the loop's own policy
+    evaluated beside it; without, the loop's final policy itself."""
 
     retrain: bool = True
-    """Train the final agent on the final weights (above); false: the loop's final policy is the agent."""
-    dqn: DQNConfig = field(default_factory=lambda: FINAL_DQN)
-    """The final agent's DQN (`[final.dqn]`): irldrive train's defaults at a step size of 1e-3
-    (`FINAL_DQN`)."""
+    """Train the final agent on the final weights; false: the loop's final policy is the agent."""
+    dqn: DQNConfig = field(default_factory=final_agent_dqn)
+    """The final agent's DQN (`[final.dqn]`, configs/dqn/final_agent.toml)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.retrain, bool):
@@ -196,8 +150,8 @@ class ExperimentConfig:
     """A label for reports."""
     sim: SimParams = field(default_factory=SimParams)
     demos: DemosConfig = field(default_factory=DemosConfig)
-    dqn: DQNConfig = field(default_factory=lambda: IRL_DQN)
-    """The RL step; 4 updates per DQN iteration (see the module docstring)."""
+    dqn: DQNConfig = field(default_factory=irl_step_dqn)
+    """The RL step (configs/dqn/irl_step.toml); its session is `rl_steps` env steps, not total_steps."""
     irl: IRLConfig = field(default_factory=IRLConfig)
     final: FinalAgentConfig = field(default_factory=FinalAgentConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
@@ -215,20 +169,35 @@ class ExperimentConfig:
         return self.irl.rl_iterations * self.dqn.n_envs
 
 
-def load_experiment(path: Path | None, overrides: list[str] | None = None) -> ExperimentConfig:
-    """The config of a TOML file (None: the defaults) with `section.field=value` overrides applied.
-    Unknown sections or fields and values of the wrong type are UserErrors naming the file and field."""
-    data: dict[str, Any] = read_toml(path) if path is not None else {}
+IGNORED_KEYS = {
+    ("dqn", "total_steps"): "the IRL step's budget is irl.rl_iterations (DQN iterations of dqn.n_envs roads)"
+}
+"""Fields of a section's type that an experiment does not read: (section, key) -> why."""
+
+
+def load_experiment(path: Path | str | None, overrides: list[str] | None = None) -> ExperimentConfig:
+    """The config of a TOML file (None: the defaults, configs/paper.toml) with `section.field=value`
+    overrides applied. Unknown sections or fields, fields the experiment does not read (IGNORED_KEYS)
+    and values of the wrong type are UserErrors naming the file and field."""
+    data: dict[str, Any] = read_toml(Path(path)) if path is not None else {}
     data = apply_overrides(data, overrides or [])
-    return from_dict(ExperimentConfig, data, where=str(path) if path is not None else "config")
+    where = str(path) if path is not None else "config"
+    refuse_unread_keys(data, where)
+    return from_dict(ExperimentConfig, data, where=where)
+
+
+def refuse_unread_keys(data: dict[str, Any], where: str) -> None:
+    """UserError if the (TOML) dict of an experiment sets a field that it does not read (IGNORED_KEYS)."""
+    for (section, key), why in IGNORED_KEYS.items():
+        table = data.get(section)
+        if isinstance(table, dict) and key in table:
+            raise UserError(f"{where}: [{section}] {key} is not read: {why}")
 
 
 def experiment_to_dict(config: ExperimentConfig) -> dict[str, Any]:
-    """The fully resolved config as a TOML-ready dict (what runs/<name>/config.toml holds)."""
-    return to_dict(config)
-
-
-def require(condition: bool, message: str) -> None:
-    """Raise a UserError unless condition holds."""
-    if not condition:
-        raise UserError(message)
+    """The fully resolved config as a TOML-ready dict (what a run's config.toml holds): every field
+    the experiment reads, none it does not (IGNORED_KEYS)."""
+    data = to_dict(config)
+    for section, key in IGNORED_KEYS:
+        data[section].pop(key, None)
+    return data

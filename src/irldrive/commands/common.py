@@ -9,6 +9,7 @@ from irldrive.config import read_toml, write_toml
 from irldrive.errors import UserError
 from irldrive.experiment import ExperimentConfig, experiment_to_dict, load_experiment
 from irldrive.platform_record import record_platform
+from irldrive.run_dirs import CONFIG_FILE
 
 
 def add_config_arguments(p: argparse.ArgumentParser) -> None:
@@ -31,7 +32,7 @@ def prepare_run_dir(
     """Resolve the config and write out/config.toml; on --resume the run's own config is used and a
     different --config/--set is refused rather than silently mixed in. Either way `command` (the
     irldrive command, e.g. "reproduce") and this machine go into out/platform.jsonl."""
-    stored = out / "config.toml"
+    stored = out / CONFIG_FILE
     if resume:
         if not stored.exists():
             raise UserError(f"--resume: {stored} is missing; nothing to resume in {out}")

@@ -1,4 +1,5 @@
-"""`irldrive irl`: run IRL (Algorithm 1 or max-margin) with the DQN step on a demonstrations file."""
+"""`irldrive irl`: the IRL loop with the DQN step on a demonstrations file, then the final agent
+(stages 2 and 3 of `irldrive.stages`), into one run directory."""
 
 from __future__ import annotations
 
@@ -6,18 +7,14 @@ import argparse
 from pathlib import Path
 
 from irldrive.commands.common import add_config_arguments, prepare_run_dir
-from irldrive.irl.demos import expert_feature_expectations
-from irldrive.irl.final_ahead import FinalAgentAhead
-from irldrive.irl.loop import run_irl
-from irldrive.warm_up import make_room, start_warm_up, stop
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "irl",
-        help="learn a reward from demonstrations (projection or max-margin IRL with a DQN)",
-        description="Run the IRL loop, then train the final agent on the final weights (final.retrain); "
-        "writes runs/<name>/ (see the README). Resumable with --resume.",
+        help="learn a reward from demonstrations (projection, max-margin or MWAL IRL with a DQN)",
+        description="Run the IRL loop (--out/irl/), then train the final agent on the final weights "
+        "(--out/final/, final.retrain). Resumable with --resume.",
     )
     p.add_argument(
         "--demos", type=Path, required=True, help="demonstrations file (.npz from `irldrive demos`)"
@@ -30,21 +27,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 
 def run(args: argparse.Namespace) -> int:
+    from irldrive.stages import final_agent, irl_loop
+
     config = prepare_run_dir(args.out, args.config, args.set, resume=args.resume, command="irl")
-    mu_e = expert_feature_expectations(args.demos, config)
-    warm_up = start_warm_up(config)  # compiles the final agent's programs meanwhile, on another core
-    # trains the final agent beside the last RL step, on the warm-up's core
-    ahead = FinalAgentAhead(config, args.out, on_start=lambda: make_room(warm_up))
     progress = not args.no_progress
-    try:
-        history = run_irl(
-            config, mu_e, args.out, resume=args.resume, progress=progress, on_rl_step=ahead.on_rl_step
-        )
-        print(f"IRL done: {history.done} iterations, t = {history.ts[-1]:.4f}")
-        if config.final.retrain:
-            ahead.finish(history, progress=progress)
-    finally:
-        ahead.stop()
-        stop(warm_up)
+    history = irl_loop(config, args.demos, args.out, resume=args.resume, progress=progress)
+    print(f"IRL done: {history.done} iterations, t = {history.ts[-1]:.4f}")
+    final_agent(config, history, args.out, progress=progress)
     print(f"run in {args.out}")
     return 0

@@ -1,57 +1,153 @@
 """`irldrive train`: train the DQN on a reward w·phi and evaluate its greedy policy.
 
 irldrive train --reward handmade --out runs/x [--steps N] [--set dqn.learning_rate=1e-3] [--tensorboard]
-irldrive train --weights W.npy --out runs/x
+irldrive train --weights W.npy --config configs/dqn/final_agent.toml --out runs/x
 irldrive train --resume --out runs/x          # continue a killed run exactly where it stopped
 
-Writes runs/x/config.toml (the resolved [dqn] and [sim] sections), weights.npy, metrics.jsonl,
-checkpoints/latest.npz, q_network.npz, figures/learning_curve.png, evaluation.json and platform.jsonl
-(the machine, one line per start or resume: `irldrive.platform_record`).
+The DQN is configs/dqn/train.toml with the [dqn] of --config and the --set fields laid over it.
+A run folder holds config.toml (its [reward], [dqn] and [sim]), weights.npy, metrics.jsonl,
+checkpoints/latest.npz, q_network.npz, figures/learning_curve.png, evaluation.json and
+platform.jsonl. `start_run` and `train_run` are the command's two halves, also used by the
+experiment's final agent (`irldrive.irl.final_agent`).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from irldrive.config import apply_overrides, from_dict, read_toml, to_dict, write_toml
+from irldrive.config import apply_overrides, from_dict, merge_tables, preset, read_toml, to_dict, write_toml
 from irldrive.errors import UserError
-from irldrive.eval.figures import COLLISIONS_FIGURE, write_collisions_figure
 from irldrive.io import atomic_save_npy, atomic_write_text
 from irldrive.platform_record import record_platform
-from irldrive.rewards import handmade_weights, load_weights
+from irldrive.rewards import check_weights, handmade_weights, load_weights
 from irldrive.rl.config import DQNConfig
 from irldrive.sim.params import SimParams
+
+if TYPE_CHECKING:
+    from irldrive.rl.session import TrainResult
 
 CONFIG_FILE = "config.toml"
 WEIGHTS_FILE = "weights.npy"
 CURVE_FILE = "figures/learning_curve.png"
 EVALUATION_FILE = "evaluation.json"
+TRAIN_PRESET = "dqn/train"
+"""The shipped preset every `irldrive train` run starts from (configs/dqn/train.toml)."""
 
 
 def resolve_configs(data: dict[str, Any], *, where: str) -> tuple[DQNConfig, SimParams]:
-    """The [dqn] and [sim] sections of a config dict as typed configs (other sections are ignored)."""
-    dqn = data.get("dqn", {})
-    sim = data.get("sim", {})
+    """The [dqn] (laid over configs/dqn/train.toml) and [sim] sections of a config dict as typed
+    configs; any other section is an error, since `irldrive train` would not read it."""
+    unknown = sorted(set(data) - {"dqn", "sim"})
+    if unknown:
+        raise UserError(f"{where}: [{unknown[0]}] is not read by irldrive train (it reads [dqn] and [sim])")
+    dqn, sim = data.get("dqn", {}), data.get("sim", {})
     if not isinstance(dqn, dict) or not isinstance(sim, dict):
         raise UserError(f"{where}: [dqn] and [sim] must be tables")
-    config = from_dict(DQNConfig, dqn, where=f"{where} [dqn]")
-    try:
-        params = SimParams.from_dict(sim, where=f"{where} [sim]")
-    except (TypeError, ValueError) as e:
-        raise UserError(f"{where} [sim]: {e}") from None
-    return config, params
+    base = to_dict(preset(DQNConfig, TRAIN_PRESET, "dqn"))
+    config = from_dict(DQNConfig, merge_tables(base, dqn), where=f"{where} [dqn]")
+    return config, from_dict(SimParams, sim, where=f"{where} [sim]")
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
+def start_run(
+    out: Path | str, config: DQNConfig, params: SimParams, weights: np.ndarray, *, source: str
+) -> None:
+    """Write a fresh run's config.toml and weights.npy into `out` (nothing trains yet); a folder that
+    holds a run already is refused."""
+    out = Path(out)
+    if (out / CONFIG_FILE).exists():
+        raise UserError(
+            f"--out {out}: already holds a training run; pass --resume or choose another directory"
+        )
+    weights = check_weights(np.asarray(weights), params, source=source)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_save_npy(out / WEIGHTS_FILE, weights)
+    write_toml(
+        out / CONFIG_FILE,
+        {"reward": {"source": source, "file": WEIGHTS_FILE}, "dqn": to_dict(config), "sim": params.to_dict()},
+    )
+
+
+def read_run(out: Path | str) -> tuple[DQNConfig, SimParams, np.ndarray, str]:
+    """(config, params, weights, the reward's source) of the run in `out`."""
+    path = Path(out) / CONFIG_FILE
+    if not path.exists():
+        raise UserError(f"--resume: {out} holds no run ({CONFIG_FILE} missing)")
+    data = read_toml(path)
+    reward = data.pop("reward", {})
+    config, params = resolve_configs(data, where=str(path))
+    weights = load_weights(Path(out) / WEIGHTS_FILE, params)
+    return config, params, weights, str(reward.get("source", WEIGHTS_FILE))
+
+
+def train_run(
+    out: Path | str,
+    *,
+    progress: bool = True,
+    tensorboard: bool = False,
+    eval_episodes: int = 200,
+    eval_seed: int = 12345,
+    log: Callable[[str], None] = print,
+) -> TrainResult:
+    """Train the run in `out` (made by `start_run`) as its config.toml says: continued from its
+    checkpoint where it has one (a finished run trains nothing and writes the same network), else
+    from the start. Writes metrics.jsonl, checkpoints/, q_network.npz, the learning curve and a line
+    of platform.jsonl; with eval_episodes > 0 also evaluation.json and the collisions figure."""
+    from irldrive.eval.figures import COLLISIONS_FIGURE, write_collisions_figure
+    from irldrive.rl.monitor import METRICS_FILE, plot_learning_curve, read_metrics
+    from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE, evaluate_greedy
+    from irldrive.rl.session import train
+
+    out = Path(out)
+    config, params, weights, source = read_run(out)
+    # A run killed before its first checkpoint starts over (train() drops its partial metrics).
+    resume = (out / CHECKPOINT_DIR / CHECKPOINT_FILE).exists()
+    record_platform(out, "train")
+    log(
+        f"training on reward {source}: {config.session_iterations() * config.n_envs:,} env steps "
+        f"({config.n_envs} roads{', every car slot filled' if config.dense_training_traffic else ''}), "
+        f"about {config.session_updates():,} updates"
+    )
+    result = train(
+        config, weights, params, out_dir=out, resume=resume, progress=progress, tensorboard=tensorboard
+    )
+    log(f"trained in {result.seconds:.1f} s")
+    plot_learning_curve(read_metrics(out / METRICS_FILE), out / CURVE_FILE, title=f"DQN on reward {source}")
+    if eval_episodes == 0:
+        return result
+    evaluation = evaluate_greedy(result.q_network, params, episodes=eval_episodes, seed=eval_seed)
+    summary = {
+        "episodes": evaluation.episodes,
+        "collisions": evaluation.collisions,
+        "collision_rate": evaluation.collision_rate,
+        "mean_length": evaluation.mean_length,
+        "collision_kinds": evaluation.kinds._asdict(),
+        "collision_sight": evaluation.sight.summary(),
+        "lane_keeping": evaluation.lane_keeping._asdict(),
+        "rms_lateral_jerk": evaluation.jerk.rms,
+        "seed": eval_seed,
+        "train_seconds": result.seconds,
+    }
+    atomic_write_text(out / EVALUATION_FILE, json.dumps(summary, indent=2) + "\n")
+    crashes = write_collisions_figure(
+        evaluation.first_batch, params, out / COLLISIONS_FIGURE, views=evaluation.first_views
+    )
+    log(f"greedy policy: {evaluation.summary()}")
+    log(f"wrote {out / CURVE_FILE}, {out / EVALUATION_FILE}" + (f", {crashes}" if crashes else ""))
+    return result
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = subparsers.add_parser(
         "train",
         help="train the DQN on a reward w·phi (hand-made or a weights file)",
-        description="Train the Deep Q-Network on the reward r = w·phi(s') and evaluate its greedy policy.",
+        description="Train the Deep Q-Network on the reward r = w·phi(s') and evaluate its greedy policy. "
+        "The DQN is configs/dqn/train.toml with --config's [dqn] and the --set fields over it.",
     )
     src = p.add_mutually_exclusive_group()
     src.add_argument("--weights", type=Path, default=None, help="reward weights (.npy or .toml)")
@@ -60,7 +156,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", required=True, type=Path, help="the run directory to write (runs/x)")
     p.add_argument("--steps", type=int, default=None, help="env steps to train (default: dqn.total_steps)")
-    p.add_argument("--config", type=Path, default=None, help="a TOML file with [dqn] and [sim] sections")
+    p.add_argument(
+        "--config", type=Path, default=None, help="a TOML file with [dqn] and [sim] sections (nothing else)"
+    )
     p.add_argument(
         "--set",
         dest="overrides",
@@ -71,19 +169,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--tensorboard", action="store_true", help="also write TensorBoard event files")
-    p.add_argument("--eval-episodes", type=int, default=200, help="greedy episodes to evaluate (default 200)")
+    p.add_argument(
+        "--eval-episodes", type=int, default=200, help="greedy episodes to evaluate (default 200; 0: none)"
+    )
     p.add_argument("--eval-seed", type=int, default=12345, help="seed of the evaluation roads")
     p.set_defaults(func=run)
 
 
-def _fresh_run(args: argparse.Namespace) -> tuple[DQNConfig, SimParams, np.ndarray, str]:
-    out: Path = args.out
-    if (out / CONFIG_FILE).exists():
-        raise UserError(
-            f"--out {out}: already holds a training run; pass --resume or choose another directory"
-        )
-    base = read_toml(args.config) if args.config is not None else {}
-    data = apply_overrides(base, list(args.overrides))
+def _start_from_arguments(args: argparse.Namespace) -> None:
+    data = read_toml(args.config) if args.config is not None else {}
+    data = apply_overrides(data, list(args.overrides))
     if args.steps is not None:
         data = apply_overrides(data, [f"dqn.total_steps={args.steps}"])
     config, params = resolve_configs(data, where=str(args.config) if args.config else "--set")
@@ -91,16 +186,10 @@ def _fresh_run(args: argparse.Namespace) -> tuple[DQNConfig, SimParams, np.ndarr
         weights, source = load_weights(args.weights, params), str(args.weights)
     else:
         weights, source = handmade_weights(params), "handmade"
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_save_npy(out / WEIGHTS_FILE, weights)
-    write_toml(
-        out / CONFIG_FILE,
-        {"reward": {"source": source, "file": WEIGHTS_FILE}, "dqn": to_dict(config), "sim": params.to_dict()},
-    )
-    return config, params, weights, source
+    start_run(args.out, config, params, weights, source=source)
 
 
-def _resumed_run(args: argparse.Namespace) -> tuple[DQNConfig, SimParams, np.ndarray, str]:
+def _refuse_flags_on_resume(args: argparse.Namespace) -> None:
     given = [
         flag
         for flag, value in (
@@ -114,60 +203,23 @@ def _resumed_run(args: argparse.Namespace) -> tuple[DQNConfig, SimParams, np.nda
     ]
     if given:
         raise UserError(f"--resume continues {args.out} with its own config; drop {', '.join(given)}")
-    path = args.out / CONFIG_FILE
-    if not path.exists():
-        raise UserError(f"--resume: {args.out} holds no run ({CONFIG_FILE} missing)")
-    data = read_toml(path)
-    config, params = resolve_configs(data, where=str(path))
-    weights = load_weights(args.out / WEIGHTS_FILE, params)
-    return config, params, weights, str(data.get("reward", {}).get("source", WEIGHTS_FILE))
+    read_run(args.out)  # a missing or broken run: the error before any import of the learner
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.eval_episodes < 1:
-        raise UserError(f"--eval-episodes must be >= 1, got {args.eval_episodes}")
-    if not args.resume and args.weights is None and args.reward is None:
+    if args.eval_episodes < 0:
+        raise UserError(f"--eval-episodes must be >= 0, got {args.eval_episodes}")
+    if args.resume:
+        _refuse_flags_on_resume(args)
+    elif args.weights is None and args.reward is None:
         raise UserError("give the reward: --weights W.npy or --reward handmade (or --resume a run)")
-    config, params, weights, source = _resumed_run(args) if args.resume else _fresh_run(args)
-
-    from irldrive.rl.monitor import METRICS_FILE, plot_learning_curve, read_metrics
-    from irldrive.rl.policy import evaluate_greedy
-    from irldrive.rl.session import train
-
-    out: Path = args.out
-    from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE
-
-    # A run killed before its first checkpoint starts over (train() drops its partial metrics).
-    resume = args.resume and (out / CHECKPOINT_DIR / CHECKPOINT_FILE).exists()
-    record_platform(out, "train")
-    print(
-        f"training on reward {source}: {config.session_iterations() * config.n_envs:,} env steps "
-        f"({config.n_envs} roads{', every car slot filled' if config.dense_training_traffic else ''}), "
-        f"about {config.session_updates():,} updates"
+    else:
+        _start_from_arguments(args)
+    train_run(
+        args.out,
+        progress=True,
+        tensorboard=args.tensorboard,
+        eval_episodes=args.eval_episodes,
+        eval_seed=args.eval_seed,
     )
-    result = train(
-        config, weights, params, out_dir=out, resume=resume, progress=True, tensorboard=args.tensorboard
-    )
-    records = read_metrics(out / METRICS_FILE)
-    plot_learning_curve(records, out / CURVE_FILE, title=f"DQN on reward {source}")
-    evaluation = evaluate_greedy(result.q_network, params, episodes=args.eval_episodes, seed=args.eval_seed)
-    summary = {
-        "episodes": evaluation.episodes,
-        "collisions": evaluation.collisions,
-        "collision_rate": evaluation.collision_rate,
-        "mean_length": evaluation.mean_length,
-        "collision_kinds": evaluation.kinds._asdict(),
-        "collision_sight": evaluation.sight.summary(),
-        "lane_keeping": evaluation.lane_keeping._asdict(),
-        "rms_lateral_jerk": evaluation.jerk.rms,
-        "seed": args.eval_seed,
-        "train_seconds": result.seconds,
-    }
-    atomic_write_text(out / EVALUATION_FILE, json.dumps(summary, indent=2) + "\n")
-    crashes = write_collisions_figure(
-        evaluation.first_batch, params, out / COLLISIONS_FIGURE, views=evaluation.first_views
-    )
-    print(f"trained in {result.seconds:.1f} s")
-    print(f"greedy policy: {evaluation.summary()}")
-    print(f"wrote {out / CURVE_FILE}, {out / EVALUATION_FILE}" + (f", {crashes}" if crashes else ""))
     return 0

@@ -31,6 +31,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from irldrive.config import from_dict
 from irldrive.errors import UserError
 from irldrive.io import atomic_save_npz
 from irldrive.sim.params import SimParams
@@ -261,8 +262,8 @@ class Trajectories:
         if not isinstance(meta["params"], dict):
             raise UserError(f"{where}: metadata 'params' must be a table of simulator parameters")
         try:
-            file_params = SimParams.from_dict(meta["params"], where="params")
-        except (ValueError, TypeError) as e:
+            file_params = from_dict(SimParams, meta["params"], where="params")
+        except UserError as e:
             raise UserError(f"{where}: bad simulator parameters in the metadata ({e})") from None
         if params is not None and (params.n_sensors, params.n_bins) != (
             file_params.n_sensors,

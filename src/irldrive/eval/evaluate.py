@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +40,7 @@ from irldrive.io import atomic_write_text
 from irldrive.irl.final_agent import Agent, final_agent, loop_agent, own_reward
 from irldrive.irl.loop import STATE_FILE, IRLHistory, final_choice
 from irldrive.rl.policy import rollout_greedy
+from irldrive.run_dirs import CONFIG_FILE, irl_dir
 from irldrive.sim.collision_kinds import batch_collision_kinds
 from irldrive.sim.collision_sight import StruckCarViews, sight_of, struck_car_views
 from irldrive.sim.rollout import EpisodeBatch, rollout_episodes
@@ -60,12 +60,12 @@ class RunData:
 
 
 def load_run(out: Path) -> RunData:
-    """Read runs/<name>: its resolved config.toml and irl_state.npz."""
+    """Read runs/<name>: its resolved config.toml and irl/irl_state.npz."""
     out = Path(out)
     if not out.is_dir():
         raise UserError(f"{out}: no such run directory")
-    config = load_experiment(out / "config.toml")
-    state = out / STATE_FILE
+    config = load_experiment(out / CONFIG_FILE)
+    state = irl_dir(out) / STATE_FILE
     if not state.exists():
         raise UserError(f"{state}: missing; run `irldrive irl` first")
     return RunData(out=out, config=config, history=IRLHistory.load(state))
@@ -142,15 +142,11 @@ def _mix(records: list[dict[str, Any]], weights: list[float]) -> dict[str, Any]:
     return out
 
 
-def evaluate_run(
-    out: Path, *, before_agent: Callable[[], None] | None = None, episodes: int | None = None
-) -> dict[str, Any]:
+def evaluate_run(out: Path, *, episodes: int | None = None) -> dict[str, Any]:
     """Evaluate a finished run; writes evaluation.json, table1.md and table1.csv into it.
 
-    The expert and the loop's own policy drive first; `before_agent`, if given, is called before the
-    final agent is read (`irldrive reproduce` waits there for the final agent's second process,
-    `irldrive.irl.final_ahead`). `episodes`: drive that many held-out scenarios instead of the run's
-    `eval.episodes` (the first ones are the same roads: `random_scenarios` draws each from its index)."""
+    `episodes`: drive that many held-out scenarios instead of the run's `eval.episodes` (the first
+    ones are the same roads: `random_scenarios` draws each from its index)."""
     run = load_run(out)
     config, history = run.config, run.history
     if episodes is not None:
@@ -203,8 +199,6 @@ def evaluate_run(
         loop_gaps = gap_table(mu_e, mu_loop, n_bins=config.sim.n_bins)
         loop["max_table1_gap"] = float(table1_cells(loop_gaps).max())
         loop["max_feature_gap"] = float(loop_gaps.max())
-    if before_agent is not None:
-        before_agent()
     agent, mu_a, agent_values = drive(final_agent(config, history, run.out), run.out / COLLISIONS_FIGURE)
     driven.append((agent, agent_values))
 

@@ -18,13 +18,13 @@ from irldrive.eval.table1 import paper_table1, table1_markdown
 from irldrive.experiment import ExperimentConfig, experiment_to_dict
 from irldrive.experts.scripted import scripted_policy
 from irldrive.io import atomic_write_text
-from irldrive.irl.final_agent import final_rl_dir
 from irldrive.irl.loop import final_choice, iteration_dir, load_iteration_network
 from irldrive.platform_record import platform_summary, read_platforms
 from irldrive.render.drawing import new_figure, save_figure
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.monitor import METRICS_FILE, plot_learning_curve, read_metrics
 from irldrive.rl.policy import rollout_greedy
+from irldrive.run_dirs import final_dir, irl_dir
 from irldrive.sim.collision_sight import LOST_SECONDS
 from irldrive.sim.rollout import EpisodeBatch, rollout_episodes
 from irldrive.sim.scenarios import SCENARIO_DESCRIPTIONS, SCENARIO_NAMES
@@ -48,13 +48,12 @@ def _episode_arrays(batch: EpisodeBatch, steps: int) -> dict[str, dict[str, np.n
 
 
 def loop_figures(run: RunData) -> dict[str, Path]:
-    """The figures of the IRL loop (weights, t, Figure 3's paths, the RL steps' curves): name -> path.
-    They need no final agent, so `irldrive reproduce` draws them while it trains."""
+    """The figures of the IRL loop (weights, t, Figure 3's paths, the RL steps' curves): name -> path."""
     config, history, out = run.config, run.history, run.out
     figs = out / "figures"
     best = _final_iteration(run)
     paths: dict[str, Path] = {}
-    w_final = np.load(iteration_dir(out, best) / "weights.npy")
+    w_final = np.load(iteration_dir(irl_dir(out), best) / "weights.npy")
     paths["weights"] = weights_figure(w_final, config.sim, figs / "weights.png")
     paths["margin"] = margin_figure(history.ts, figs / "margin.png", epsilon=config.irl.epsilon or None)
 
@@ -65,19 +64,23 @@ def loop_figures(run: RunData) -> dict[str, Path]:
     )
     shown = [i for i in config.eval.figure_iterations if i <= history.done] or [history.done]
     agents = {
-        i: _episode_arrays(rollout_greedy(load_iteration_network(out, i), key, initial, config.sim), steps)
+        i: _episode_arrays(
+            rollout_greedy(load_iteration_network(irl_dir(out), i), key, initial, config.sim), steps
+        )
         for i in shown
     }
     paths["scenarios"] = scenario_paths_figure(
         config.sim, SCENARIO_NAMES, expert, agents, figs / "scenarios.png", descriptions=SCENARIO_DESCRIPTIONS
     )
-    paths["learning_curves"] = learning_curves_figure(out, history.done, figs / "learning_curves.png")
+    paths["learning_curves"] = learning_curves_figure(
+        irl_dir(out), history.done, figs / "learning_curves.png"
+    )
     return paths
 
 
 def final_agent_figures(run: RunData) -> dict[str, Path]:
     """The final agent's training curve (`final.retrain`), if it was trained: name -> path."""
-    final_log = final_rl_dir(run.out) / METRICS_FILE
+    final_log = final_dir(run.out) / METRICS_FILE
     if not (run.config.final.retrain and final_log.exists()):
         return {}
     path = run.out / "figures" / "final_learning_curve.png"
@@ -143,7 +146,7 @@ def _final_agent_text(run: RunData, best: int, rel: dict[str, str]) -> tuple[str
     """The report's sentence on what the evaluated agent is, and its learning curve's image line."""
     if not run.config.final.retrain:
         return "The agent evaluated below is the loop's final policy (`final.retrain = false`).\n", ""
-    log = final_rl_dir(run.out) / METRICS_FILE
+    log = final_dir(run.out) / METRICS_FILE
     records = read_metrics(log) if log.exists() else []
     trained_in = f" (trained in {records[-1]['wall_seconds']:.0f} s)" if records else ""
     dqn = run.config.final.dqn
@@ -267,19 +270,18 @@ def driving_table(
     )
 
 
-def write_report(out: Path, *, drawn: dict[str, Path] | None = None) -> Path:
-    """Figures and report.md for an evaluated run; returns the report's path. `drawn`: the
-    `loop_figures` of this run, if drawn already (they are not drawn again)."""
+def write_report(out: Path) -> Path:
+    """Figures and report.md for an evaluated run; returns the report's path."""
     run = load_run(out)
     eval_path = run.out / EVALUATION_FILE
     if not eval_path.exists():
         raise UserError(f"{eval_path}: missing; run `irldrive evaluate {run.out}` first")
     ev = json.loads(eval_path.read_text())
-    figs = {**(loop_figures(run) if drawn is None else drawn), **final_agent_figures(run)}
+    figs = {**loop_figures(run), **final_agent_figures(run)}
     config, history = run.config, run.history
     choice = final_choice(config, history)
     best = _final_iteration(run)
-    w_final = np.load(iteration_dir(run.out, best) / "weights.npy")
+    w_final = np.load(iteration_dir(irl_dir(run.out), best) / "weights.npy")
     pattern = weight_pattern(w_final, config.sim.n_sensors, config.sim.n_bins)
     a, e = ev["agent"], ev["expert"]
     cells = np.asarray(ev["table1_gaps"])

@@ -1,11 +1,9 @@
 """Optimal experts for a known reward: a DQN trained on w* with a large budget, cached on disk.
 
-The expert of a ground-truth benchmark is the best policy our learner finds for w* itself: the same
-DQN the IRL loop uses as its RL step, given far more experience. How good one session's final
-greedy network is varies a lot between seeds and budgets (measured on keep_right: true returns from
-86 to 104 for sessions of 1.2M-6M env steps, collision rates from 21% to 62%), and continuing a
-session at the final exploration rate did not improve it (six further sessions of 500k steps each
-all rated below the first). So the expert is chosen among independent sessions:
+The expert of a ground-truth benchmark is the best policy our learner finds for w* itself: the DQN of
+configs/dqn/expert.toml (`expert_dqn`; the benchmark's `[expert]`) given far more experience than the
+IRL step. One session's greedy network varies a lot with its seed, so the expert is chosen among
+independent sessions (docs/benchmark_irl.md):
 
     seed k = 0 .. seeds-1    one session of `dqn_config` with seed dqn_config.seed + k
     after each               its greedy network's true return on `validation_episodes` seeded
@@ -37,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from irldrive.config import to_dict
+from irldrive.config import preset, to_dict
 from irldrive.errors import UserError
 from irldrive.groundtruth.score import evaluate
 from irldrive.io import atomic_write_bytes, atomic_write_text
@@ -74,13 +72,10 @@ class ExpertSelection:
                 raise ValueError(f"ExpertSelection.{name} must be an integer >= 1, got {value!r}")
 
 
-EXPERT_DQN = DQNConfig(total_steps=2_000_000, n_step=1, target_update_interval=250, tau=1.0).for_given_mdp()
-"""Each session: 2M env steps (62.5k updates); with the default three seeds, 6M steps in all. 1-step
-targets, a hard target copy every 250 updates and the simulator's own traffic (as the IRL step, so
-that the expert is the best driver for w* in the MDP the learners solve) and the session's online
-network of the highest validation return under w* (the IRL step's choice, not DQNConfig's fewest
-collisions); the rest as DQNConfig's defaults (prioritised replay, Huber delta 10). The README's benchmark figures were
-measured with the earlier defaults (uniform replay, Huber delta 1, the last network)."""
+def expert_dqn() -> DQNConfig:
+    """The expert's DQN preset (configs/dqn/expert.toml): one session per seed of the selection."""
+    return preset(DQNConfig, "dqn/expert", "dqn")
+
 
 EXPERT_SELECTION = ExpertSelection()
 
@@ -117,7 +112,7 @@ def expert_dir(
 def optimal_expert(
     weights: np.ndarray,
     params: SimParams,
-    dqn_config: DQNConfig = EXPERT_DQN,
+    dqn_config: DQNConfig,
     cache_dir: Path | str = Path("runs") / "experts",
     *,
     selection: ExpertSelection = EXPERT_SELECTION,

@@ -1,7 +1,8 @@
 """The ground-truth benchmark's settings (`irldrive benchmark-irl`): its own config sections (the
-expert's DQN `[expert]` and its selection `[expert_selection]`, behaviour cloning's `[bc]`) beside the
-experiment's, the `--quick` budgets, and loading both from TOML with `section.field=value` overrides.
-The protocol they configure is `irldrive.groundtruth.benchmark`'s."""
+expert's DQN `[expert]`, starting from configs/dqn/expert.toml, and its selection
+`[expert_selection]`, behaviour cloning's `[bc]`) beside the experiment's, the `--quick` budgets, and
+loading both from TOML with `section.field=value` overrides. The protocol they configure is
+`irldrive.groundtruth.benchmark`'s."""
 
 from __future__ import annotations
 
@@ -11,10 +12,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from irldrive.config import apply_overrides, from_dict, merge_tables, read_toml, to_dict
+from irldrive.config import apply_overrides, from_dict, merge_tables, read_toml
 from irldrive.errors import UserError
-from irldrive.experiment import ExperimentConfig
-from irldrive.groundtruth.experts import EXPERT_DQN, EXPERT_SELECTION, ExpertSelection
+from irldrive.experiment import ExperimentConfig, refuse_unread_keys
+from irldrive.groundtruth.experts import EXPERT_SELECTION, ExpertSelection, expert_dqn
 from irldrive.rl.config import DQNConfig
 
 OWN_SECTIONS = ("bc", "expert", "expert_selection")
@@ -54,7 +55,7 @@ class BenchmarkConfig:
     `[expert_selection]`) and behaviour cloning (`[bc]`)."""
 
     bc: BCSettings = field(default_factory=BCSettings)
-    expert: DQNConfig = field(default_factory=lambda: EXPERT_DQN)
+    expert: DQNConfig = field(default_factory=expert_dqn)
     expert_selection: ExpertSelection = field(default_factory=lambda: EXPERT_SELECTION)
 
 
@@ -98,30 +99,17 @@ def load_config(
     data = apply_overrides(data, list(overrides))
     where = str(path) if path is not None else "config"
     own = {k: data.pop(k) for k in OWN_SECTIONS if k in data}
-    # Methods are scored by the loop's own final policy at the loop's budget (as the DQN on w*).
-    data = merge_tables({"final": {"retrain": False}}, data)
-    # Unset fields of the expert's sections keep the experts module's defaults, not DQNConfig's.
-    own["expert"] = {**to_dict(EXPERT_DQN), **_table(own.get("expert", {}), f"{where}.expert")}
-    own["expert_selection"] = {
-        **to_dict(EXPERT_SELECTION),
-        **_table(own.get("expert_selection", {}), f"{where}.expert_selection"),
-    }
-    config = from_dict(ExperimentConfig, data, where=where)
-    bench = from_dict(BenchmarkConfig, own, where=where)
-    if config.final.retrain:
+    if "final" in data:
         raise UserError(
-            f"{where}: final.retrain must be false here: benchmark-irl scores each method's own final "
-            "policy at the loop's budget, as it does the DQN on w*"
+            f"{where}: [final] is not read by benchmark-irl: it scores each method's own final policy at "
+            "the loop's budget, as it does the DQN on w*"
         )
+    refuse_unread_keys(data, where)
+    config = from_dict(ExperimentConfig, {**data, "final": {"retrain": False}}, where=where)
+    bench = from_dict(BenchmarkConfig, own, where=where)
     if bench.expert.gamma != config.dqn.gamma:
         raise UserError(
             f"{where}: expert.gamma ({bench.expert.gamma}) differs from dqn.gamma ({config.dqn.gamma}); "
             "the expert must be optimal for the discount the score uses"
         )
     return config, bench
-
-
-def _table(value: object, where: str) -> dict[str, Any]:
-    if not isinstance(value, dict):
-        raise UserError(f"{where}: expected a table, got {value!r}")
-    return value

@@ -45,7 +45,6 @@ from irldrive.irl.updates import (
     closest_policy,
     max_margin_update,
     nearest_mixture,
-    nonnegative_reward,
     projection_update,
     unit_reward,
 )
@@ -221,8 +220,6 @@ def run_irl(
         atomic_save_npy(folder / "weights.npy", w)
         if on_rl_step is not None:
             on_rl_step(i)
-        if config.irl.reward_shift == "nonnegative":
-            w = nonnegative_reward(w, params.n_sensors)
         rl_dir = folder / "rl"
         ckpt = rl_dir / CHECKPOINT_DIR / CHECKPOINT_FILE
         log(f"iteration {i}: training the DQN on r = w({i})·phi for {config.irl.rl_iterations} iterations")

@@ -70,11 +70,7 @@ def _read_npz(path: Path, expected_format: str) -> tuple[dict[str, Any], dict[st
 
 def _configs(meta: dict[str, Any], path: Path) -> tuple[DQNConfig, SimParams]:
     config = from_dict(DQNConfig, meta["dqn"], where=f"{path} [dqn]")
-    try:
-        params = SimParams.from_dict(meta["sim"], where=f"{path} [sim]")
-    except ValueError as e:
-        raise UserError(str(e)) from None
-    return config, params
+    return config, from_dict(SimParams, meta["sim"], where=f"{path} [sim]")
 
 
 def _check_shapes(path: Path, stored: list[np.ndarray], template: Sequence[Any], what: str) -> None:

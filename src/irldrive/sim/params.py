@@ -199,22 +199,3 @@ class SimParams:
             value = getattr(self, f.name)
             out[f.name] = list(value) if isinstance(value, tuple) else value
         return out
-
-    @classmethod
-    def from_dict(cls, data: dict[str, object], *, where: str = "SimParams") -> SimParams:
-        """Build from a dict, refusing unknown keys (a typo must not be silently ignored)."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(
-                f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}"
-            )
-        kwargs = dict(data)
-        if "sensor_angles_deg" in kwargs:
-            kwargs["sensor_angles_deg"] = tuple(float(a) for a in kwargs["sensor_angles_deg"])  # type: ignore[attr-defined]
-        if "sensor_targets" in kwargs:
-            targets = kwargs["sensor_targets"]
-            if not isinstance(targets, list | tuple):
-                raise ValueError(f"{where}: sensor_targets must be a list of strings, got {targets!r}")
-            kwargs["sensor_targets"] = tuple(targets)
-        return cls(**kwargs)  # type: ignore[arg-type]
