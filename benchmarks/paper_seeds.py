@@ -61,24 +61,17 @@ def run_seed(out: Path, config_path: Path | None, overrides: list[str]) -> dict[
     """Demonstrations, IRL, the final agent and evaluation into `out` (continued if `out` holds a run of the same
     config); returns evaluate's figures."""
     from irldrive.commands.common import prepare_run_dir
-    from irldrive.commands.reproduce import DEMOS_FILE
     from irldrive.eval.evaluate import evaluate_run
-    from irldrive.experts.generate import scripted_demonstrations
-    from irldrive.irl.demos import expert_feature_expectations
-    from irldrive.irl.final_agent import train_final_agent
-    from irldrive.irl.loop import run_irl
+    from irldrive.stages import demonstrations, final_agent, irl_loop
 
     resume = (out / "config.toml").exists()
     config = prepare_run_dir(out, config_path, overrides, resume=resume, command="paper_seeds")
-    demos = out / DEMOS_FILE
-    if not demos.exists():
-        scripted_demonstrations(
-            config.demos.expert, config.sim, episodes=config.demos.episodes, seed=config.demos.seed
-        ).save(demos)
-    mu_e = expert_feature_expectations(demos, config)
-    history = run_irl(config, mu_e, out, resume=resume, progress=False, log=lambda _: None)
-    if config.final.retrain:
-        train_final_agent(config, history, out, progress=False, log=lambda _: None)
+    def quiet(_: str) -> None:
+        pass
+
+    demos = demonstrations(config, out, log=quiet)
+    history = irl_loop(config, demos, out, resume=resume, progress=False, log=quiet)
+    final_agent(config, history, out, progress=False, log=quiet)
     return evaluate_run(out)
 
 

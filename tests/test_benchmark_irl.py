@@ -167,7 +167,7 @@ def test_bc_epochs_reach_the_minimum_number_of_updates() -> None:
 
 def test_config_keeps_the_experts_defaults_and_rejects_bad_sections(tmp_path) -> None:
     config, bench = load_config(None, ["expert.seed=4", "bc.epochs=3", "irl.iterations=2"])
-    assert bench.expert == dataclasses.replace(experts.EXPERT_DQN, seed=4)
+    assert bench.expert == dataclasses.replace(experts.expert_dqn(), seed=4)
     assert bench.expert_selection == experts.EXPERT_SELECTION
     assert bench.bc.epochs == 3 and config.irl.iterations == 2
     assert not config.final.retrain  # methods are scored by the loop's own final policy

@@ -122,3 +122,23 @@ def test_play_session_drives_greedily_headless(tmp_path):
         assert session.last_action in (0, 1, 2)
     finally:
         viewer.close()
+
+
+def test_train_on_a_shipped_preset_and_refuse_sections_it_does_not_read(tmp_path, capsys):
+    from irldrive.config import read_toml, shipped_config
+
+    out = tmp_path / "final_preset"
+    preset = shipped_config("dqn/final_agent")
+    assert _train("--reward", "handmade", "--config", str(preset), "--steps", "800", "--out", str(out),
+                  "--eval-episodes", "0") == 0  # fmt: skip
+    stored = read_toml(out / "config.toml")["dqn"]
+    assert stored["learning_rate"] == 1e-3 and stored["total_steps"] == 800  # the --set fields on top
+    assert stored["hidden"] == [32, 32] and not (out / "evaluation.json").exists()
+    capsys.readouterr()
+    # An experiment's config is not a training config: its [irl] would be ignored, so it is refused.
+    code = _train(
+        "--reward", "handmade", "--config", str(shipped_config("paper")), "--out", str(tmp_path / "p")
+    )
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.count("\n") == 0 and "[demos] is not read by irldrive train" in err
+    assert not (tmp_path / "p").exists()

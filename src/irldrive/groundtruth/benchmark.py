@@ -66,6 +66,7 @@ from irldrive.irl.loop import final_choice, run_irl
 from irldrive.rl.network import QNetwork
 from irldrive.rl.policy import CHECKPOINT_DIR, CHECKPOINT_FILE, rollout_greedy
 from irldrive.rl.session import train
+from irldrive.run_dirs import irl_dir
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch
 from irldrive.sim.scenarios import random_scenarios
@@ -335,7 +336,7 @@ class Benchmark:
             irl=replace(cfg.irl, method=method, seed=cfg.irl.seed + key.seed),
             dqn=replace(cfg.dqn, seed=cfg.dqn.seed + key.seed),
         )
-        irl_dir = self.run_dir(key) / "irl"
+        loop_dir = irl_dir(self.run_dir(key))
 
         def log(message: str) -> None:
             self.log(f"{key.name}: {message}")
@@ -343,10 +344,10 @@ class Benchmark:
 
         # resume=True also starts a fresh loop: it continues only a run whose state file exists.
         history = run_irl(
-            irl_config, np.asarray(mu_e, np.float64), irl_dir, resume=True, progress=False, log=log
+            irl_config, np.asarray(mu_e, np.float64), loop_dir, resume=True, progress=False, log=log
         )
         choice = final_choice(irl_config, history)
-        parts = loop_agent(irl_config, history, irl_dir)
+        parts = loop_agent(irl_config, history, self.run_dir(key))
         agent: Agent | Mixture = parts[0][0] if len(parts) == 1 else parts
         extra = {
             "iterations": history.done,

@@ -99,11 +99,14 @@ def load_config(
     data = apply_overrides(data, list(overrides))
     where = str(path) if path is not None else "config"
     own = {k: data.pop(k) for k in OWN_SECTIONS if k in data}
-    if "final" in data:
+    final = data.pop("final", {})
+    if not isinstance(final, dict) or final.get("retrain", False) is not False:
         raise UserError(
-            f"{where}: [final] is not read by benchmark-irl: it scores each method's own final policy at "
-            "the loop's budget, as it does the DQN on w*"
+            f"{where}: final.retrain must be false here: benchmark-irl scores each method's own final "
+            "policy at the loop's budget, as it does the DQN on w*"
         )
+    if set(final) - {"retrain"}:
+        raise UserError(f"{where}: [final] is not read by benchmark-irl (no final agent is trained)")
     refuse_unread_keys(data, where)
     config = from_dict(ExperimentConfig, {**data, "final": {"retrain": False}}, where=where)
     bench = from_dict(BenchmarkConfig, own, where=where)
