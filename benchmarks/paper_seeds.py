@@ -66,6 +66,7 @@ def run_seed(out: Path, config_path: Path | None, overrides: list[str]) -> dict[
 
     resume = (out / "config.toml").exists()
     config = prepare_run_dir(out, config_path, overrides, resume=resume, command="paper_seeds")
+
     def quiet(_: str) -> None:
         pass
 
