@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import re
 import tomllib
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -22,6 +24,7 @@ from irldrive.experiment import ExperimentConfig, load_experiment
 from irldrive.groundtruth.settings import BenchmarkConfig, load_config
 from irldrive.platform_record import read_platforms
 from irldrive.rl.config import DQNConfig
+from irldrive.stages import FinalAgentBeside, run_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 PRESETS = ("dqn/train", "dqn/irl_step", "dqn/final_agent", "dqn/expert")
@@ -173,7 +176,8 @@ def test_reproduce_quick_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert ev["agent"]["value_under_own_reward"] == pytest.approx(w2 @ np.asarray(ev["mu_agent"]))
     assert "the loop's policy" in report and "figures/final_learning_curve.png" in report
     # The wall time, per stage, ends the output.
-    time_line = capsys.readouterr().out.strip().splitlines()[-2]
+    printed = capsys.readouterr().out
+    time_line = printed.strip().splitlines()[-2]
     assert re.fullmatch(
         r"time: \d+m\d\ds \(demonstrations \d+ s, IRL \d+ s, final agent \d+ s, evaluation \d+ s, "
         r"report \d+ s\)",
@@ -187,11 +191,15 @@ def test_reproduce_quick_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert (final / "metrics.jsonl").read_bytes() == metrics
     assert read_platforms(out) == [platform, platform]
     # A stage lost (the final agent killed before its first checkpoint, say) is run again: the same
-    # network, bit for bit, and the same evaluation.
+    # network, bit for bit, and the same evaluation, whether trained beside the loop in a second
+    # process (with two cores, the first call above) or after it in this one.
+    beside = "training in a second process" in printed
+    assert beside == (len(os.sched_getaffinity(0)) >= 2 if hasattr(os, "sched_getaffinity") else beside)
     network = (final / "q_network.npz").read_bytes()
     for path in (final / "q_network.npz", final / "checkpoints" / "latest.npz", out / "evaluation.json"):
         path.unlink()
-    assert main(["reproduce", "--quick", "--out", str(out), "--no-progress"]) == 0
+    config = load_experiment(out / "config.toml")
+    run_experiment(config, out, resume=True, progress=False, log=lambda _: None, final_beside=False)
     assert (final / "q_network.npz").read_bytes() == network
     assert json.loads((out / "evaluation.json").read_text())["agent"] == ev["agent"]
     capsys.readouterr()
@@ -206,6 +214,19 @@ def test_reproduce_quick_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert main(["evaluate", str(out), "--episodes", "0"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "--episodes" in err
+
+
+@pytest.mark.skipif(
+    not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2, reason="one core"
+)
+def test_a_final_agent_process_whose_weights_never_come_is_stopped(tmp_path: Path) -> None:
+    # A loop that stops on epsilon before its last RL step never writes w(N).
+    config = load_experiment(None, quick_overrides())
+    beside = FinalAgentBeside.start(config, tmp_path)
+    assert beside is not None
+    beside.finish(SimpleNamespace(done=config.irl.iterations - 1), log=lambda _: None)  # type: ignore[arg-type]
+    assert beside.process.poll() is not None and not (tmp_path / "final").exists()
+    assert FinalAgentBeside.start(load_experiment(None, ["irl.final_policy=closest"]), tmp_path) is None
 
 
 @pytest.mark.parametrize("setting", ["irl.final_policy=mixture", "irl.method=mwal"])

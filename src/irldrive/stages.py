@@ -14,15 +14,20 @@ sequence again continues a killed run. `irldrive reproduce` runs all five (`run_
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from irldrive.config import table_overrides, to_dict
 from irldrive.data.trajectories import Trajectories
 from irldrive.experiment import ExperimentConfig
 from irldrive.irl.loop import IRLHistory
-from irldrive.run_dirs import demos_file, irl_dir
+from irldrive.run_dirs import CONFIG_FILE, demos_file, irl_dir
 
 Log = Callable[[str], None]
 
@@ -78,23 +83,39 @@ def final_agent(
 
 
 def run_experiment(
-    config: ExperimentConfig, run: Path | str, *, resume: bool, progress: bool = True, log: Log = print
+    config: ExperimentConfig,
+    run: Path | str,
+    *,
+    resume: bool,
+    progress: bool = True,
+    log: Log = print,
+    final_beside: bool = True,
 ) -> tuple[dict[str, Any], Path]:
     """Every stage into `run`, whose config.toml holds `config`; returns the evaluation (as in
-    evaluation.json) and the report's path. The last line logged is the wall time of each stage."""
+    evaluation.json) and the report's path. The last line logged is the wall time of each stage.
+
+    final_beside: where the final agent's input is known before the loop ends (`FinalAgentBeside`),
+    train it in a second `irldrive train` process from the loop's last RL step on."""
     from irldrive.eval.evaluate import evaluate_run
     from irldrive.eval.report import write_report
 
     clock = StageClock()
-    log("[1/5] demonstrations")
-    demos = demonstrations(config, run, log=log)
-    clock.lap("demonstrations")
-    log("[2/5] the IRL loop")
-    history = irl_loop(config, demos, run, resume=resume, progress=progress, log=log)
-    clock.lap("IRL")
-    log("[3/5] the final agent")
-    final_agent(config, history, run, progress=progress, log=log)
-    clock.lap("final agent")
+    beside = FinalAgentBeside.start(config, run) if final_beside else None
+    try:
+        log("[1/5] demonstrations")
+        demos = demonstrations(config, run, log=log)
+        clock.lap("demonstrations")
+        log("[2/5] the IRL loop")
+        history = irl_loop(config, demos, run, resume=resume, progress=progress, log=log)
+        clock.lap("IRL")
+        log("[3/5] the final agent")
+        if beside is not None:
+            beside.finish(history, log=log)
+        final_agent(config, history, run, progress=progress, log=log)
+        clock.lap("final agent")
+    finally:
+        if beside is not None:
+            beside.stop()
     log(f"[4/5] evaluation on {config.eval.episodes} held-out scenarios")
     evaluation = evaluate_run(Path(run))
     log(evaluation_summary(evaluation))
@@ -104,6 +125,73 @@ def run_experiment(
     clock.lap("report")
     log(f"time: {clock.summary()}")
     return evaluation, report
+
+
+class FinalAgentBeside:
+    """The final agent trained by a second process, `irldrive train --wait-for-weights`, beside the
+    loop's last RL step: with `irl.final_policy = "last"` its reward w(N) is written before RL step N
+    trains, and nothing of its run depends on what the loop does after that. The process is the
+    command itself (the same program, XLA on one core), so its network is bit-identical to one
+    trained after the loop; `final_agent` then reads the finished run back (or continues it from its
+    checkpoint if the process failed). A loop that ends before step N (t <= epsilon) never writes
+    w(N), and the waiting process is stopped."""
+
+    def __init__(self, process: subprocess.Popen[bytes], weights: Path) -> None:
+        self.process, self.weights = process, weights
+
+    @classmethod
+    def start(cls, config: ExperimentConfig, run: Path | str) -> FinalAgentBeside | None:
+        """The waiting process, or None where it cannot help: no final agent to train, a final policy
+        known only once the loop ends, a final agent trained already, or no second core."""
+        from irldrive.irl.final_agent import final_weights_file
+        from irldrive.rl.policy import Q_NETWORK_FILE
+        from irldrive.run_dirs import final_dir
+
+        run = Path(run)
+        folder, weights = final_dir(run), final_weights_file(run, config.irl.iterations)
+        if not (config.final.retrain and config.irl.final_policy == "last") or _cores() < 2:
+            return None
+        if (folder / Q_NETWORK_FILE).exists():
+            return None
+        if (folder / CONFIG_FILE).exists():  # started by an earlier call: continue it
+            args = ["--resume"]
+        else:  # the command line holds the whole config: the experiment's [final.dqn] and [sim]
+            sections = {"dqn": to_dict(config.final.dqn), "sim": config.sim.to_dict()}
+            args = ["--wait-for-weights", "--weights", weights.relative_to(run).as_posix()]
+            args += [arg for s in table_overrides(sections) for arg in ("--set", s)]
+        argv = [sys.executable, "-m", "irldrive.cli", "train", *args]
+        argv += ["--out", folder.relative_to(run).as_posix(), "--eval-episodes", "0", "--no-progress"]
+        # Its own session: a Ctrl-C reaches this process only, which stops it (`stop`).
+        process = subprocess.Popen(
+            argv, cwd=run, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+        )
+        return cls(process, weights)
+
+    def finish(self, history: IRLHistory, *, log: Log = print) -> None:
+        """After the loop: wait for the process where it trains the final agent, else stop it."""
+        if history.done < int(self.weights.parent.name):  # ended early: w(N) never came
+            self.stop()
+            return
+        log("final agent: training in a second process since the last RL step began; waiting for it")
+        code = self.process.wait()
+        if code != 0:
+            log(f"final agent: the second process ended with exit code {code}; continuing it here")
+
+    def stop(self) -> None:
+        """End the process if it still runs: asked as Ctrl-C would (a session writes its checkpoint),
+        then terminated after 10 s."""
+        if self.process.poll() is not None:
+            return
+        self.process.send_signal(signal.SIGINT)
+        try:
+            self.process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.process.terminate()
+            self.process.wait()
+
+
+def _cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 def evaluation_summary(ev: dict[str, Any]) -> str:

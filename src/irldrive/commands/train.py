@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -173,7 +175,23 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
         "--eval-episodes", type=int, default=200, help="greedy episodes to evaluate (default 200; 0: none)"
     )
     p.add_argument("--eval-seed", type=int, default=12345, help="seed of the evaluation roads")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--wait-for-weights",
+        action="store_true",
+        help="wait until the --weights file exists (the process that started this one writes it), then train",
+    )
     p.set_defaults(func=run)
+
+
+def wait_for_file(path: Path, *, poll_seconds: float = 0.2) -> None:
+    """Return once `path` exists (written atomically by another process); a UserError if the
+    process that started this one ends first (it was to write the file)."""
+    parent = os.getppid()
+    while not path.exists():
+        if os.getppid() != parent:
+            raise UserError(f"--wait-for-weights: the process that was to write {path} has ended")
+        time.sleep(poll_seconds)
 
 
 def _start_from_arguments(args: argparse.Namespace) -> None:
@@ -182,6 +200,10 @@ def _start_from_arguments(args: argparse.Namespace) -> None:
     if args.steps is not None:
         data = apply_overrides(data, [f"dqn.total_steps={args.steps}"])
     config, params = resolve_configs(data, where=str(args.config) if args.config else "--set")
+    if args.wait_for_weights:  # after the config's checks: a bad flag fails at once
+        if args.weights is None:
+            raise UserError("--wait-for-weights waits for the --weights file; give one")
+        wait_for_file(args.weights)
     if args.weights is not None:
         weights, source = load_weights(args.weights, params), str(args.weights)
     else:
@@ -217,7 +239,7 @@ def run(args: argparse.Namespace) -> int:
         _start_from_arguments(args)
     train_run(
         args.out,
-        progress=True,
+        progress=not args.no_progress,
         tensorboard=args.tensorboard,
         eval_episodes=args.eval_episodes,
         eval_seed=args.eval_seed,

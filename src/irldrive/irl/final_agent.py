@@ -52,7 +52,7 @@ def train_final_agent(
     log: Callable[[str], None] = print,
 ) -> QNetwork:
     """Train (or continue, or read back) the final agent of a finished loop in `<run>/final/`; the
-    run's q_network.npz becomes its network."""
+    run's q_network.npz becomes its network. A final/ of another DQN or reward is refused."""
     i = final_iteration(config, history)
     folder = final_dir(run)
     weights_file = final_weights_file(run, i)
@@ -65,10 +65,13 @@ def train_final_agent(
             )
     else:
         start_run(folder, config.final.dqn, config.sim, w, source=weights_file.relative_to(run).as_posix())
-    log(f"final agent: a DQN on r = w({i})·phi for {config.final.dqn.total_steps:,} env steps in {folder}")
-    q = train_run(folder, progress=progress, eval_episodes=0, log=log).q_network
+    if not (folder / Q_NETWORK_FILE).exists():  # written last: the run is finished
+        log(
+            f"final agent: a DQN on r = w({i})·phi for {config.final.dqn.total_steps:,} env steps in {folder}"
+        )
+        train_run(folder, progress=progress, eval_episodes=0, log=log)
     atomic_write_bytes(Path(run) / Q_NETWORK_FILE, (folder / Q_NETWORK_FILE).read_bytes())
-    return q
+    return load_q_network(folder / Q_NETWORK_FILE)[0]
 
 
 def own_reward(
