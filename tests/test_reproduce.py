@@ -268,3 +268,9 @@ def test_irl_refuses_missing_or_mismatched_demonstrations(
     err = capsys.readouterr().err.strip()
     assert code == 2 and "max_cars" in err and err.count("\n") == 0
     assert not (tmp_path / "b" / "irl").exists()
+
+
+def test_the_benchmarks_quick_expert_shares_the_irl_steps_dqn() -> None:
+    config, bench = load_config(None, [], quick=True)
+    assert bench.expert == dataclasses.replace(config.dqn, total_steps=bench.expert.total_steps)
+    assert bench.expert.total_steps == 1600 and config.irl.rl_iterations == 50

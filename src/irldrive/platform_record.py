@@ -1,15 +1,12 @@
 """Where a run computed: the processor, the library versions and XLA's cores, kept in the run.
 
 A run's numbers are bit-identical from one run to the next on one machine, but not across processor
-models: XLA compiles for the processor it runs on, another model orders the floating-point sums
-differently in their last bits, and a DQN's training turns that into other networks (on an Intel
-Xeon with AVX-512 the paper run's final agent collided in 1.0% of the held-out scenarios, on the
-project's AMD EPYC in 2.0%; docs/paper_run.md, "The paper run on another processor"). So every
-command that computes into a run directory (`irldrive irl`, `reproduce` and `train`, fresh or
-resumed, and `evaluate`) appends one line to `<run>/platform.jsonl`, and `irldrive report` says where the run was
-computed and whether it was computed on more than one platform.
-
-No time or host name goes into the line: two runs on one machine leave byte-identical files.
+models: XLA compiles for the processor it runs on, another model orders floating-point sums
+differently in their last bits, and a DQN's training turns that into other networks
+(docs/paper_run.md). So every command that computes into a run directory (`irldrive irl`,
+`reproduce`, `train` and `evaluate`, fresh or resumed) appends one line to `<run>/platform.jsonl`,
+and `irldrive report` says where the run was computed and whether on more than one platform. No
+time or host name goes into the line: two runs on one machine leave byte-identical files.
 """
 
 from __future__ import annotations

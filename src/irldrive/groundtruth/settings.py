@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from irldrive.config import apply_overrides, from_dict, merge_tables, read_toml
+from irldrive.config import apply_overrides, from_dict, merge_tables, read_toml, shipped_config
 from irldrive.errors import UserError
 from irldrive.experiment import ExperimentConfig, refuse_unread_keys
 from irldrive.groundtruth.experts import EXPERT_SELECTION, ExpertSelection, expert_dqn
@@ -59,30 +59,8 @@ class BenchmarkConfig:
     expert_selection: ExpertSelection = field(default_factory=lambda: EXPERT_SELECTION)
 
 
-# --quick: tiny budgets for the test suite. The expert's DQN equals the IRL step's but for its budget,
-# so both share one compiled training chunk; every rollout batch holds 8 roads (one compilation).
-_QUICK_DQN: dict[str, Any] = {
-    "hidden": [32, 32],
-    "n_envs": 8,
-    "learning_starts": 0,
-    "n_step": 1,  # the expert's, so the two still share one compilation
-    "buffer_size": 4096,
-    "batch_size": 32,
-    "chunk_steps": 400,
-    "target_update_interval": 50,
-    "tau": 1.0,
-    "learning_rate": 1e-3,
-    "checkpoint_every": 1,
-}
-QUICK_SETTINGS: dict[str, Any] = {
-    "sim": {"max_steps": 60},
-    "dqn": dict(_QUICK_DQN),
-    "irl": {"iterations": 2, "rl_iterations": 50, "mu_episodes": 8},
-    "eval": {"episodes": 8},
-    "expert": {**_QUICK_DQN, "total_steps": 1600},
-    "expert_selection": {"seeds": 1, "validation_episodes": 8},
-    "bc": {"epochs": 2, "min_updates": 64, "batch_size": 16},
-}
+QUICK_SETTINGS = "benchmark_quick"
+"""--quick: the shipped configs/benchmark_quick.toml, laid over the config."""
 QUICK_DEMOS = (1, 2)
 QUICK_SEEDS = 1
 
@@ -95,7 +73,7 @@ def load_config(
     naming the file and field; also when the expert's discount differs from the score's (dqn.gamma)."""
     data: dict[str, Any] = read_toml(path) if path is not None else {}
     if quick:
-        data = merge_tables(data, QUICK_SETTINGS)
+        data = merge_tables(data, read_toml(shipped_config(QUICK_SETTINGS)))
     data = apply_overrides(data, list(overrides))
     where = str(path) if path is not None else "config"
     own = {k: data.pop(k) for k in OWN_SECTIONS if k in data}
