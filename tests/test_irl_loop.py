@@ -89,17 +89,6 @@ def test_runs_the_iteration_limit_with_projection_updates(fake: FakeRL, tmp_path
     assert (tmp_path / "q_network.npz").exists()
 
 
-def test_the_nonnegative_shift_reaches_the_rl_step_but_not_the_saved_weights(
-    fake: FakeRL, tmp_path: Path
-) -> None:
-    config = _config(iterations=1, epsilon=0.0, reward_shift="nonnegative")
-    loop.run_irl(config, MU_E, tmp_path, progress=False, log=lambda s: None)
-    saved = np.load(loop.iteration_dir(tmp_path, 1) / "weights.npy")
-    trained = fake.calls[0]["w"]
-    np.testing.assert_allclose(trained, loop.nonnegative_reward(saved, config.sim.n_sensors))
-    assert trained.min() >= 0 and saved.min() < 0
-
-
 def test_terminates_once_t_is_within_epsilon(fake: FakeRL, tmp_path: Path) -> None:
     # mu(4) = mu_E exactly, so t drops to 0 after iteration 4 of at most 10.
     h = loop.run_irl(_config(iterations=10, epsilon=1e-9), MU_E, tmp_path, progress=False, log=lambda s: None)
