@@ -9,17 +9,19 @@
 
 A stage whose output exists is read back (or continued from its checkpoints), so calling the
 sequence again continues a killed run. `irldrive reproduce` runs all five (`run_experiment`),
-`irldrive irl` the loop and the final agent on a demonstrations file.
+`irldrive irl` the loop and the final agent on a demonstrations file; both start the final agent
+beside the loop's last RL step where its input allows (`FinalAgentBeside`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -100,8 +102,7 @@ def run_experiment(
     from irldrive.eval.report import write_report
 
     clock = StageClock()
-    beside = FinalAgentBeside.start(config, run) if final_beside else None
-    try:
+    with final_agent_beside(config, run, enabled=final_beside) as beside:
         log("[1/5] demonstrations")
         demos = demonstrations(config, run, log=log)
         clock.lap("demonstrations")
@@ -113,9 +114,6 @@ def run_experiment(
             beside.finish(history, log=log)
         final_agent(config, history, run, progress=progress, log=log)
         clock.lap("final agent")
-    finally:
-        if beside is not None:
-            beside.stop()
     log(f"[4/5] evaluation on {config.eval.episodes} held-out scenarios")
     evaluation = evaluate_run(Path(run))
     log(evaluation_summary(evaluation))
@@ -188,6 +186,19 @@ class FinalAgentBeside:
         except subprocess.TimeoutExpired:
             self.process.terminate()
             self.process.wait()
+
+
+@contextlib.contextmanager
+def final_agent_beside(
+    config: ExperimentConfig, run: Path | str, *, enabled: bool = True
+) -> Iterator[FinalAgentBeside | None]:
+    """`FinalAgentBeside.start` (None where it cannot help, or not `enabled`), stopped on the way out."""
+    beside = FinalAgentBeside.start(config, run) if enabled else None
+    try:
+        yield beside
+    finally:
+        if beside is not None:
+            beside.stop()
 
 
 def _cores() -> int:

@@ -27,12 +27,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 
 def run(args: argparse.Namespace) -> int:
-    from irldrive.stages import final_agent, irl_loop
+    from irldrive.stages import final_agent, final_agent_beside, irl_loop
 
     config = prepare_run_dir(args.out, args.config, args.set, resume=args.resume, command="irl")
     progress = not args.no_progress
-    history = irl_loop(config, args.demos, args.out, resume=args.resume, progress=progress)
-    print(f"IRL done: {history.done} iterations, t = {history.ts[-1]:.4f}")
-    final_agent(config, history, args.out, progress=progress)
+    with final_agent_beside(config, args.out) as beside:
+        history = irl_loop(config, args.demos, args.out, resume=args.resume, progress=progress)
+        print(f"IRL done: {history.done} iterations, t = {history.ts[-1]:.4f}")
+        if beside is not None:
+            beside.finish(history)
+        final_agent(config, history, args.out, progress=progress)
     print(f"run in {args.out}")
     return 0
