@@ -7,8 +7,8 @@
     evaluate_run     irl/, final/          -> evaluation.json, table1.md, table1.csv
     write_report     all of the above      -> report.md, figures/
 
-A stage whose output exists is read back (or continued from its checkpoints), so calling the
-sequence again continues a killed run. `irldrive reproduce` runs all five (`run_experiment`),
+The first three read back what exists (or continue it from its checkpoints), so calling the
+sequence again continues a killed run; evaluation and report are made again by every call. `irldrive reproduce` runs all five (`run_experiment`),
 `irldrive irl` the loop and the final agent on a demonstrations file; both start the final agent
 beside the loop's last RL step where its input allows (`FinalAgentBeside`).
 """
