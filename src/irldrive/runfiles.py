@@ -1,11 +1,21 @@
-"""The names of the files a run leaves in its folder: one place, so that every writer and reader agree.
+"""Where a run keeps its files: every file name and stage folder, in one place.
 
-A DQN run (`irldrive train`, each IRL iteration's RL step, the final agent):
-    config.toml, platform.jsonl, metrics.jsonl, checkpoints/latest.npz, q_network.npz,
-    evaluation.json, figures/learning_curve.png, weights.npy
-An IRL run (`irldrive irl`, `irldrive reproduce`) adds:
-    demos.npz, irl_state.npz, iterations/NN/ (weights.npy, rl/), final/, table1.md, table1.csv,
-    figures/*.png, report.md
+An experiment's run directory (`irldrive reproduce`, `irldrive irl`), one folder per stage, each a
+whole run that reads its input from the folders before it:
+
+    <run>/config.toml       the experiment's resolved config: every setting it reads
+    <run>/platform.jsonl    where each command computed (`irldrive.platform_record`)
+    <run>/demos/demos.npz   1. the expert's demonstrations (`irldrive reproduce` only)
+    <run>/irl/              2. the IRL loop (`irldrive.irl.loop`): irl_state.npz, metrics.jsonl,
+                               iterations/NN/ (weights.npy, rl/: the RL step's DQN run)
+    <run>/final/            3. the final agent: an `irldrive train` run on the final policy's
+                               weights (config.toml, weights.npy, metrics.jsonl, q_network.npz, ...)
+    <run>/evaluation.json   4. the evaluation, with table1.md and table1.csv
+    <run>/report.md         5. the report, with figures/
+    <run>/q_network.npz     the evaluated agent's network (`irldrive play` and `render` read it)
+
+A DQN run (`irldrive train`, the final agent): config.toml, platform.jsonl, weights.npy,
+metrics.jsonl, checkpoints/latest.npz, q_network.npz, evaluation.json, figures/.
 """
 
 from __future__ import annotations
@@ -48,3 +58,18 @@ def checkpoint(run_dir: Path | str) -> Path:
 def iteration_dir(run_dir: Path | str, i: int) -> Path:
     """Folder of IRL iteration i (0 = the initial random policy)."""
     return Path(run_dir) / "iterations" / f"{i:02d}"
+
+
+def demos_file(run: Path | str) -> Path:
+    """The demonstrations of an experiment's run."""
+    return Path(run) / "demos" / DEMOS_FILE
+
+
+def irl_dir(run: Path | str) -> Path:
+    """The IRL loop's folder of an experiment's run."""
+    return Path(run) / "irl"
+
+
+def final_dir(run: Path | str) -> Path:
+    """The final agent's `irldrive train` run within an experiment's run."""
+    return Path(run) / FINAL_DIR

@@ -12,8 +12,9 @@ from rich.console import Console
 from rich.table import Table
 
 from irldrive.eval.collisions import LOST_SECONDS
-from irldrive.eval.evaluate import EVALUATION_FILE, evaluate_run
+from irldrive.eval.evaluate import evaluate_run
 from irldrive.platform_record import record_platform
+from irldrive.runfiles import EVALUATION_FILE
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

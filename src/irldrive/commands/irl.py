@@ -1,5 +1,5 @@
-"""`irldrive irl`: the IRL loop (any registered method) with the DQN step on a demonstrations file,
-then the final agent."""
+"""`irldrive irl`: the IRL loop with the DQN step on a demonstrations file, then the final agent
+(stages 2 and 3 of `irldrive.stages`), into one run directory."""
 
 from __future__ import annotations
 
@@ -7,18 +7,14 @@ import argparse
 from pathlib import Path
 
 from irldrive.commands.common import add_config_arguments, prepare_run_dir
-from irldrive.irl.demos import expert_feature_expectations
-from irldrive.irl.final_agent import train_final_agent
-from irldrive.irl.loop import run_irl
-from irldrive.irl.methods import method_names
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "irl",
-        help=f"learn a reward from demonstrations (IRL with a DQN: {', '.join(method_names())})",
-        description="Run the IRL loop (irl.method), then train the final agent on the final weights "
-        "(final.retrain); writes runs/<name>/ (see the README). Resumable with --resume.",
+        help="learn a reward from demonstrations (projection, max-margin or MWAL IRL with a DQN)",
+        description="Run the IRL loop (--out/irl/), then train the final agent on the final weights "
+        "(--out/final/, final.retrain). Resumable with --resume.",
     )
     p.add_argument(
         "--demos", type=Path, required=True, help="demonstrations file (.npz from `irldrive demos`)"
@@ -31,12 +27,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 
 def run(args: argparse.Namespace) -> int:
+    from irldrive.stages import final_agent, final_agent_beside, irl_loop
+
     config = prepare_run_dir(args.out, args.config, args.set, resume=args.resume, command="irl")
-    mu_e = expert_feature_expectations(args.demos, config)
     progress = not args.no_progress
-    history = run_irl(config, mu_e, args.out, resume=args.resume, progress=progress)
-    print(f"IRL done: {history.done} iterations, t = {history.ts[-1]:.4f}")
-    if config.final.retrain:
-        train_final_agent(config, history, args.out, progress=progress)
+    with final_agent_beside(config, args.out) as beside:
+        history = irl_loop(config, args.demos, args.out, resume=args.resume, progress=progress)
+        print(f"IRL done: {history.done} iterations, t = {history.ts[-1]:.4f}")
+        if beside is not None:
+            beside.finish(history)
+        final_agent(config, history, args.out, progress=progress)
     print(f"run in {args.out}")
     return 0

@@ -40,6 +40,7 @@ from irldrive.runfiles import (
     STATE_FILE,
     TABLE1_CSV_FILE,
     TABLE1_MD_FILE,
+    irl_dir,
 )
 from irldrive.sim.scenarios import SCENARIO_NAMES, fixed_scenario, stack_states
 from irldrive.sim.state import SimState
@@ -55,12 +56,12 @@ class RunData:
 
 
 def load_run(out: Path) -> RunData:
-    """Read runs/<name>: its resolved config.toml and irl_state.npz."""
+    """Read runs/<name>: its resolved config.toml and irl/irl_state.npz."""
     out = Path(out)
     if not out.is_dir():
         raise UserError(f"{out}: no such run directory")
     config = load_experiment(out / CONFIG_FILE)
-    state = out / STATE_FILE
+    state = irl_dir(out) / STATE_FILE
     if not state.exists():
         raise UserError(f"{state}: missing; run `irldrive irl` first")
     return RunData(out=out, config=config, history=IRLHistory.load(state))

@@ -26,7 +26,6 @@ from irldrive.render.drawing import (
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch
 
-COLLISIONS_FIGURE = "figures/collisions.png"
 """Where `irldrive train` and `irldrive evaluate` put `collisions_figure`, relative to the run directory
 (no file when the policy struck no car)."""
 

@@ -1,7 +1,8 @@
 """The ground-truth benchmark's settings (`irldrive benchmark-irl`): its own config sections (the
-expert's DQN `[expert]` and its selection `[expert_selection]`, behaviour cloning's `[bc]`) beside the
-experiment's, the `--quick` budgets, and loading both from TOML with `section.field=value` overrides.
-The protocol they configure is `irldrive.groundtruth.benchmark`'s."""
+expert's DQN `[expert]`, starting from configs/dqn/expert.toml, and its selection
+`[expert_selection]`, behaviour cloning's `[bc]`) beside the experiment's, the `--quick` budgets, and
+loading both from TOML with `section.field=value` overrides. The protocol they configure is
+`irldrive.groundtruth.benchmark`'s."""
 
 from __future__ import annotations
 
@@ -11,10 +12,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from irldrive.config import apply_overrides, from_dict, merge_tables, read_toml, to_dict
+from irldrive.config import apply_overrides, from_dict, merge_tables, read_toml, shipped_config
 from irldrive.errors import UserError
-from irldrive.experiment import ExperimentConfig
-from irldrive.groundtruth.experts import EXPERT_DQN, EXPERT_SELECTION, ExpertSelection
+from irldrive.experiment import ExperimentConfig, refuse_unread_keys
+from irldrive.groundtruth.experts import EXPERT_SELECTION, ExpertSelection, expert_dqn
 from irldrive.rl.config import DQNConfig
 
 OWN_SECTIONS = ("bc", "expert", "expert_selection")
@@ -54,34 +55,12 @@ class BenchmarkConfig:
     `[expert_selection]`) and behaviour cloning (`[bc]`)."""
 
     bc: BCSettings = field(default_factory=BCSettings)
-    expert: DQNConfig = field(default_factory=lambda: EXPERT_DQN)
+    expert: DQNConfig = field(default_factory=expert_dqn)
     expert_selection: ExpertSelection = field(default_factory=lambda: EXPERT_SELECTION)
 
 
-# --quick: tiny budgets for the test suite. The expert's DQN equals the IRL step's but for its budget,
-# so both share one compiled training chunk; every rollout batch holds 8 roads (one compilation).
-_QUICK_DQN: dict[str, Any] = {
-    "hidden": [32, 32],
-    "n_envs": 8,
-    "learning_starts": 0,
-    "n_step": 1,  # the expert's, so the two still share one compilation
-    "buffer_size": 4096,
-    "batch_size": 32,
-    "chunk_steps": 400,
-    "target_update_interval": 50,
-    "tau": 1.0,
-    "learning_rate": 1e-3,
-    "checkpoint_every": 1,
-}
-QUICK_SETTINGS: dict[str, Any] = {
-    "sim": {"max_steps": 60},
-    "dqn": dict(_QUICK_DQN),
-    "irl": {"iterations": 2, "rl_iterations": 50, "mu_episodes": 8},
-    "eval": {"episodes": 8},
-    "expert": {**_QUICK_DQN, "total_steps": 1600},
-    "expert_selection": {"seeds": 1, "validation_episodes": 8},
-    "bc": {"epochs": 2, "min_updates": 64, "batch_size": 16},
-}
+QUICK_SETTINGS = "benchmark_quick"
+"""--quick: the shipped configs/benchmark_quick.toml, laid over the config."""
 QUICK_DEMOS = (1, 2)
 QUICK_SEEDS = 1
 
@@ -94,34 +73,24 @@ def load_config(
     naming the file and field; also when the expert's discount differs from the score's (dqn.gamma)."""
     data: dict[str, Any] = read_toml(path) if path is not None else {}
     if quick:
-        data = merge_tables(data, QUICK_SETTINGS)
+        data = merge_tables(data, read_toml(shipped_config(QUICK_SETTINGS)))
     data = apply_overrides(data, list(overrides))
     where = str(path) if path is not None else "config"
     own = {k: data.pop(k) for k in OWN_SECTIONS if k in data}
-    # Methods are scored by the loop's own final policy at the loop's budget (as the DQN on w*).
-    data = merge_tables({"final": {"retrain": False}}, data)
-    # Unset fields of the expert's sections keep the experts module's defaults, not DQNConfig's.
-    own["expert"] = {**to_dict(EXPERT_DQN), **_table(own.get("expert", {}), f"{where}.expert")}
-    own["expert_selection"] = {
-        **to_dict(EXPERT_SELECTION),
-        **_table(own.get("expert_selection", {}), f"{where}.expert_selection"),
-    }
-    config = from_dict(ExperimentConfig, data, where=where)
-    bench = from_dict(BenchmarkConfig, own, where=where)
-    if config.final.retrain:
+    final = data.pop("final", {})
+    if not isinstance(final, dict) or final.get("retrain", False) is not False:
         raise UserError(
             f"{where}: final.retrain must be false here: benchmark-irl scores each method's own final "
             "policy at the loop's budget, as it does the DQN on w*"
         )
+    if set(final) - {"retrain"}:
+        raise UserError(f"{where}: [final] is not read by benchmark-irl (no final agent is trained)")
+    refuse_unread_keys(data, where)
+    config = from_dict(ExperimentConfig, {**data, "final": {"retrain": False}}, where=where)
+    bench = from_dict(BenchmarkConfig, own, where=where)
     if bench.expert.gamma != config.dqn.gamma:
         raise UserError(
             f"{where}: expert.gamma ({bench.expert.gamma}) differs from dqn.gamma ({config.dqn.gamma}); "
             "the expert must be optimal for the discount the score uses"
         )
     return config, bench
-
-
-def _table(value: object, where: str) -> dict[str, Any]:
-    if not isinstance(value, dict):
-        raise UserError(f"{where}: expected a table, got {value!r}")
-    return value

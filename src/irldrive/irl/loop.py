@@ -30,12 +30,7 @@ from irldrive.irl.methods import IRLMethod, IRLProblem, get_method
 from irldrive.rl.checkpoint import load_q_network, save_q_network
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.network import QNetwork
-from irldrive.runfiles import METRICS_FILE, Q_NETWORK_FILE, STATE_FILE
-
-
-def iteration_dir(out: Path | str, i: int) -> Path:
-    """Folder of IRL iteration i (0 = the initial random policy)."""
-    return Path(out) / "iterations" / f"{i:02d}"
+from irldrive.runfiles import METRICS_FILE, Q_NETWORK_FILE, STATE_FILE, WEIGHTS_FILE, iteration_dir
 
 
 def irl_method(config: ExperimentConfig) -> IRLMethod:
@@ -131,7 +126,7 @@ def run_irl(
         (out / METRICS_FILE).unlink(missing_ok=True)
 
     def rl_step(i: int, w: np.ndarray) -> QNetwork:
-        atomic_save_npy(iteration_dir(out, i) / "weights.npy", w)
+        atomic_save_npy(iteration_dir(out, i) / WEIGHTS_FILE, w)
         return step(i, w)
 
     def save(h: IRLHistory) -> None:

@@ -12,8 +12,7 @@ from typing import Any
 from irldrive.errors import UserError
 from irldrive.io import atomic_write_text
 from irldrive.rl.dqn import ChunkMetrics
-
-METRICS_FILE = "metrics.jsonl"
+from irldrive.runfiles import METRICS_FILE
 
 
 def chunk_record(
