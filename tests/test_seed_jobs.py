@@ -46,7 +46,7 @@ def test_seeds_are_shared_round_robin_without_an_empty_job():
         ),
         (
             paper_seeds,
-            ["--config", "configs/paper.toml", "--set", "final.dqn.quantiles=8", "--out", "runs/x"],
+            ["--config", "configs/paper.toml", "--set", "final.dqn.n_step=3", "--out", "runs/x"],
         ),
         (dqn_seeds, []),
     ],
