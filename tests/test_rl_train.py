@@ -57,6 +57,15 @@ def test_same_seed_same_result_and_another_seed_differs():
     )
 
 
+def test_how_a_session_is_cut_into_chunks_changes_nothing():
+    """Vector step i draws from fold_in(key, i): one chunk of 100 vector steps or two of 50 give the
+    same learner bit for bit (one more compilation, of the longer tiny chunk)."""
+    two = train(dataclasses.replace(SMALL, validation_episodes=0), W, PARAMS)
+    one = train(dataclasses.replace(SMALL, validation_episodes=0, chunk_steps=800), W, PARAMS)
+    assert len(two.metrics) == 2 and len(one.metrics) == 1
+    _assert_same(one.state, two.state)
+
+
 def test_a_new_w_or_budget_reuses_the_compiled_chunk():
     train(SMALL, W, PARAMS)
     traces = dqn.TRACE_COUNTS["chunk"]

@@ -271,7 +271,7 @@ def update_target(online: QNetwork, target: QNetwork, tau: float) -> QNetwork:
 
 
 class Learner(NamedTuple):
-    """What the updates of a vector step change."""
+    """What the updates of a vector step change (the TrainState fields of the same names)."""
 
     online: QNetwork
     target: QNetwork
