@@ -60,15 +60,7 @@ def handmade_weights(params: SimParams) -> np.ndarray:
       (the outer lanes read one wall, the middle lane both), so that every lane centre earns the same.
     Every lane centre of an empty road earns the same. Returns (n_features,) float32 with unit L2 norm.
 
-    Until 2026-12-17 the sensors within 30 degrees of ahead also earned +0.5 at the bin they read from
-    a lane centre at heading 0 (a centring bonus), and only the two nearest bins ahead cost -1. A car
-    in the next lane hides that wall reading, so an outer lane earned it more often than the middle
-    one, and the DQN learned to pass two lanes over; without it, and with the wider near band, the
-    DQN's collision-free share over training seeds 0-19 rose from 96.9% to 98.1% (400,000 env steps,
-    default traffic; docs/dqn.md). Without any centring term (until later that day) the DQN kept to its
-    lane but often 0.3-0.5 m off centre (78.7% of the time within 0.5 m of a lane centre, seeds 0-19
-    at 800,000 env steps); the balanced 0.2 of the 15-degree sensors brings that to 97.2% at the same
-    collision-free share (99.1% against 99.2%; docs/dqn.md).
+    The terms and their measured effect on the DQN: docs/dqn.md.
     """
     w = np.zeros((params.n_sensors, params.n_bins), np.float64)
     angles = np.asarray(params.sensor_angles_deg)
