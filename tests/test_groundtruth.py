@@ -173,9 +173,10 @@ def test_rollout_scores_expert_random_and_their_even_mixture() -> None:
 
 # The expert cache.
 
-# uniform replay and Huber delta 1: with the defaults, two sessions this short (800 env steps) can both
-# learn a policy that drives every validation road alike, and the test needs their returns to differ
-TINY = dataclasses.replace(TINY_DQN, prioritized_replay=False, huber_delta=1.0)
+# uniform replay, Huber delta 1 and 1-step targets: with the defaults, two sessions this short (800 env
+# steps) can both learn a policy that drives every validation road alike, and the test needs their
+# returns to differ
+TINY = dataclasses.replace(TINY_DQN, prioritized_replay=False, huber_delta=1.0, n_step=1)
 
 
 TWO_SEEDS = experts.ExpertSelection(seeds=2, validation_episodes=4)
