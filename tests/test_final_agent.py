@@ -14,6 +14,8 @@ from irldrive.errors import UserError
 from irldrive.experiment import load_experiment
 from irldrive.irl import final_agent, loop
 from irldrive.irl.core import unit_reward
+from irldrive.rl.checkpoint import save_q_network
+from irldrive.rl.dqn import init_train_state
 from irldrive.runfiles import final_dir, irl_dir
 from tests.small_configs import TINY_DQN
 
@@ -96,8 +98,8 @@ def test_the_agent_is_the_loops_policy_without_retraining_and_missing_until_trai
     with pytest.raises(UserError, match="not trained yet"):
         final_agent.final_agent(config, history, tmp_path)
     plain = load_experiment(None, [*SETS, "final.retrain=false"])
-    net = loop.init_train_state(plain.dqn, plain.sim).online
+    net = init_train_state(plain.dqn, plain.sim).online
     path = loop.iteration_dir(irl_dir(tmp_path), 3) / "rl" / "q_network.npz"
-    loop.save_q_network(path, net, config=plain.dqn, params=plain.sim)
+    save_q_network(path, net, config=plain.dqn, params=plain.sim)
     ((_, p),) = final_agent.final_agent(plain, history, tmp_path)
     assert p == 1.0
