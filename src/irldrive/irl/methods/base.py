@@ -121,3 +121,16 @@ def hull_final_policy(*, mu_expert: np.ndarray, mus: Sequence[np.ndarray], choic
         lam = nearest_mixture(mu_expert=mu_expert, mus=trained)
         return {i: float(p) for i, p in zip(candidates, lam, strict=True) if p > 1e-6}
     raise ValueError(f"unknown final policy {choice!r} (known: {', '.join(FINAL_CHOICES)})")
+
+
+class HullFinalPolicy:
+    """The final-policy rules of the hull methods (projection, max-margin), shared by inheritance."""
+
+    def final_policy(
+        self, *, mu_expert: np.ndarray, mus: Sequence[np.ndarray], choice: str
+    ) -> dict[int, float]:
+        return hull_final_policy(mu_expert=mu_expert, mus=mus, choice=choice)
+
+    def has_single_reward(self, choice: str) -> bool:
+        """A mixture of policies has no single reward to train a final agent on."""
+        return choice != "mixture"

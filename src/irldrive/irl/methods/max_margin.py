@@ -16,7 +16,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from irldrive.irl.methods.base import IRLProblem, Update, hull_final_policy, nearest_mixture
+from irldrive.irl.methods.base import HullFinalPolicy, IRLProblem, Update, nearest_mixture
 
 
 def max_margin_update(*, mu_expert: np.ndarray, mus: Sequence[np.ndarray]) -> Update:
@@ -28,7 +28,7 @@ def max_margin_update(*, mu_expert: np.ndarray, mus: Sequence[np.ndarray]) -> Up
 
 
 @dataclass(frozen=True)
-class MaxMargin:
+class MaxMargin(HullFinalPolicy):
     """Abbeel & Ng's max-margin method; its final policy is chosen as `choice` says (`FINAL_CHOICES`)."""
 
     problem: IRLProblem = field(default_factory=IRLProblem)
@@ -37,11 +37,3 @@ class MaxMargin:
 
     def update(self, *, mu_expert: np.ndarray, mus: Sequence[np.ndarray], state: np.ndarray | None) -> Update:
         return max_margin_update(mu_expert=mu_expert, mus=mus)
-
-    def final_policy(
-        self, *, mu_expert: np.ndarray, mus: Sequence[np.ndarray], choice: str
-    ) -> dict[int, float]:
-        return hull_final_policy(mu_expert=mu_expert, mus=mus, choice=choice)
-
-    def has_single_reward(self, choice: str) -> bool:
-        return choice != "mixture"

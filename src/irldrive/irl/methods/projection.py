@@ -18,7 +18,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from irldrive.irl.methods.base import IRLProblem, Update, hull_final_policy
+from irldrive.irl.methods.base import HullFinalPolicy, IRLProblem, Update
 
 
 def projection_step(*, mu_expert: np.ndarray, mu_bar: np.ndarray, mu_new: np.ndarray) -> np.ndarray:
@@ -44,7 +44,7 @@ def projection_update(
 
 
 @dataclass(frozen=True)
-class Projection:
+class Projection(HullFinalPolicy):
     """The paper's Algorithm 1; its final policy is chosen as `choice` says (`FINAL_CHOICES`)."""
 
     problem: IRLProblem = field(default_factory=IRLProblem)
@@ -53,11 +53,3 @@ class Projection:
 
     def update(self, *, mu_expert: np.ndarray, mus: Sequence[np.ndarray], state: np.ndarray | None) -> Update:
         return projection_update(mu_expert=mu_expert, mus=mus, mu_bar=state)
-
-    def final_policy(
-        self, *, mu_expert: np.ndarray, mus: Sequence[np.ndarray], choice: str
-    ) -> dict[int, float]:
-        return hull_final_policy(mu_expert=mu_expert, mus=mus, choice=choice)
-
-    def has_single_reward(self, choice: str) -> bool:
-        return choice != "mixture"
