@@ -22,7 +22,7 @@ from irldrive.irl.methods import method_names
 from irldrive.rl.network import init_q_network
 from irldrive.sim.params import SimParams
 
-KEYS = {"method", "demos", "score", "score_ci95", "collision_rate", "feature_gap", "seconds"}
+KEYS = {"method", "demos", "score", "score_ci95", "collision_rate", "feature_gap", "epic", "seconds"}
 HARDER_KEYS = {"harder_score", "harder_score_ci95", "harder_collision_rate", "harder_feature_gap"}
 
 
@@ -56,6 +56,11 @@ def test_quick_benchmark_end_to_end(quick_run, capsys, monkeypatch) -> None:  # 
             assert 0.0 <= row[f"{prefix}collision_rate"] <= 1.0
             assert row[f"{prefix}feature_gap"] >= 0.0
         assert row["seconds"] > 0.0
+        # EPIC of the learned reward from w*: none for BC, MWAL's mixture and the reference
+        if row["method"] in ("projection", "max_margin"):
+            assert 0.0 <= row["epic"] <= 1.0
+        else:
+            assert row["epic"] is None
 
     results = json.loads((out / "results.json").read_text())
     assert results["rows"] == rows and len(results["runs"]) == 9
@@ -76,6 +81,9 @@ def test_quick_benchmark_end_to_end(quick_run, capsys, monkeypatch) -> None:  # 
     assert bc["normal"]["score"] == pytest.approx(expected)
     table = (out / "table.md").read_text()
     assert "| max-margin | 2 |" in table and "| DQN on w* | - |" in table and "--quick" in table
+    assert "| EPIC |" in table and "EPIC: the EPIC distance" in table
+    projection = next(r for r in results["runs"] if r["method"] == "projection")
+    assert 0.0 <= projection["epic"] <= 1.0
     assert (out / "score_vs_demos.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
     # A second call finds every run finished (and the expert cached): nothing is trained again.
@@ -217,6 +225,9 @@ def test_aggregate_gives_the_student_t_interval_over_seeds() -> None:
     assert rows[0]["score_ci95"] == pytest.approx([0.7 - half, 0.7 + half])
     assert rows[0]["collision_rate"] == pytest.approx(0.1) and rows[0]["seconds"] == pytest.approx(3.0)
     assert rows[1]["score_ci95"] is None and rows[1]["harder_score"] == pytest.approx(0.2)
+    assert rows[0]["epic"] is None  # runs without an EPIC distance (BC's, or stored before it)
+    with_epic = [{**r, "epic": e} for r, e in zip(runs[:3], (0.1, 0.2, None), strict=True)]
+    assert aggregate(with_epic, ("bc",), (1,))[0]["epic"] == pytest.approx(0.15)
 
 
 def test_the_first_demonstrations_do_not_depend_on_how_many_are_drawn() -> None:

@@ -47,7 +47,11 @@ def test_positive_scale_and_a_constant_leave_the_distance_zero(r: np.ndarray, c:
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.integers(2, 30).flatmap(lambda n: st.tuples(*[st.lists(st.floats(-100, 100), min_size=n, max_size=n)] * 2)))
+@given(
+    st.integers(2, 30).flatmap(
+        lambda n: st.tuples(*[st.lists(st.floats(-100, 100), min_size=n, max_size=n)] * 2)
+    )
+)
 def test_symmetric_and_within_zero_and_one(pair: tuple[list[float], list[float]]) -> None:
     a, b = (np.asarray(x) for x in pair)
     d = epic_distance(a, b)

@@ -83,7 +83,7 @@ def test_a_bad_world_is_a_one_line_error_naming_it(spec: str, message: str) -> N
 
 
 def test_a_shipped_world_the_base_cannot_take_is_an_error() -> None:
-    with pytest.raises(UserError, match="world 'narrow'.*car_width"):
+    with pytest.raises(UserError, match=r"world 'narrow'.*car_width"):
         resolve_world("narrow", SimParams(car_width=3.6))
 
 

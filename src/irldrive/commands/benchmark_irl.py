@@ -222,9 +222,11 @@ COLUMNS = (
     "harder: score ± 95% CI",
     "collisions",
     "gap",
+    "EPIC",
     "seconds",
 )
-"""Table columns; "gap" is the feature gap ||mu_E - mu_A||, the second group the harder traffic's."""
+"""Table columns; "gap" is the feature gap ||mu_E - mu_A||, the second group the harder traffic's;
+EPIC the distance of the learned reward from w* (`irldrive.eval.epic`)."""
 
 
 def _cells(row: dict[str, Any]) -> list[str]:
@@ -237,6 +239,7 @@ def _cells(row: dict[str, Any]) -> list[str]:
         _score_text(row, "harder_"),
         _pct(row["harder_collision_rate"]),
         _num(row["harder_feature_gap"]),
+        _num(row.get("epic")),
         _num(row["seconds"], 1),
     ]
 
@@ -277,7 +280,11 @@ def markdown_table(
         "interval over seeds; collisions and gap (the feature gap ||mu_E - mu_A||) are means over seeds, "
         "first on held-out scenarios of the demonstrations' traffic, then of the harder traffic; seconds: "
         "wall time of learning. BC = behaviour cloning. DQN on w* = no demonstrations: the IRL step's DQN "
-        "trained on the true reward for the IRL loop's whole RL budget, what IRL reaches if it finds w*.",
+        "trained on the true reward for the IRL loop's whole RL budget, what IRL reaches if it finds w*. "
+        "EPIC: the EPIC distance (0 = the same reward up to scale and a constant, 1 = its negation) of "
+        "the reward an IRL method's final policy was trained on from w*, over the pooled states of the "
+        "expert's, the random policy's and that run's policy's held-out episodes (demonstrations' "
+        "traffic), mean over seeds; - where there is no one learned reward (BC, MWAL's mixture).",
         "",
         f"`{command}`",
         "",

@@ -40,7 +40,9 @@ def epic_distance(rewards_a: np.ndarray, rewards_b: np.ndarray) -> float:
     ValueError unless both are finite (N,) arrays with N >= 2."""
     a, b = (np.asarray(r, np.float64) for r in (rewards_a, rewards_b))
     if a.ndim != 1 or a.shape != b.shape or a.size < 2:
-        raise ValueError(f"expected two rewards on the same N >= 2 states, got shapes {a.shape} and {b.shape}")
+        raise ValueError(
+            f"expected two rewards on the same N >= 2 states, got shapes {a.shape} and {b.shape}"
+        )
     if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
         raise ValueError("rewards must be finite")
     da, db = a - a.mean(), b - b.mean()  # the canonical rewards

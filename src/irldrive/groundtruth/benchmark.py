@@ -17,6 +17,10 @@ Protocol, for a reward w* (`catalog.resolve_reward`):
                 eval.episodes held-out scenarios (eval.seed) of the normal traffic and of
                 `traffic.harder_traffic`, each against the expert and the random policy on the same
                 scenarios (`score.score`): score, collision rate, feature gap ||mu_E - mu_A||
+    epic        an IRL method's learned reward (the reward its final policy was trained on) against w*:
+                `eval.epic` over the pooled states of the expert's, the random policy's and this
+                run's policy's held-out episodes in the normal traffic (each one's first evaluation
+                batch); None where the final policy is a mixture (MWAL), for BC and for the reference
 
 Seconds are the wall time of learning (IRL: the sum of its iterations' times; first runs include JIT
 compilation). Files under `out`:
@@ -46,6 +50,7 @@ from irldrive.config import to_dict
 from irldrive.data.feature_expectations import feature_expectations_from_batch
 from irldrive.data.trajectories import Trajectories
 from irldrive.errors import UserError
+from irldrive.eval.epic import coverage_states, linear_epic
 from irldrive.eval.evaluation import Evaluation, evaluate
 from irldrive.eval.rollouts import Agent, Mixture, rollout_greedy
 from irldrive.experiment import ExperimentConfig, experiment_to_dict
@@ -77,6 +82,20 @@ TRAFFIC = ("normal", "harder")
 SETTINGS_FILE = "benchmark.json"
 RESULT_FILE = "result.json"
 LOG_FILE = "benchmark.log"
+
+
+class Learned(NamedTuple):
+    """What one run learned."""
+
+    agent: Agent | Mixture
+    """The policy the run is scored by."""
+    seconds: float
+    """Wall time of learning (s)."""
+    reward: np.ndarray | None
+    """(n_features,) the learned reward its policy was trained on; None without a single one (BC, a
+    mixture, the true-reward reference)."""
+    extra: dict[str, Any]
+    """Method-specific entries of result.json."""
 
 
 class RunKey(NamedTuple):
@@ -270,18 +289,21 @@ class Benchmark:
         if done is not None:
             return done
         batch = first_episodes(self.demos(key.seed, max_demos), key.demos)
-        agent, seconds, extra = self._learn(key, batch, say)
+        learned = self._learn(key, batch, say)
         result: dict[str, Any] = {
             "method": key.method,
             "demos": key.demos,
             "seed": key.seed,
-            "seconds": seconds,
+            "seconds": learned.seconds,
             "demo_states": int(np.asarray(batch.length).sum() + key.demos),
             "demo_collisions": int(np.asarray(batch.collision).sum()),
-            **extra,
+            **learned.extra,
         }
         for traffic in TRAFFIC:
-            sc = score(self._evaluate(agent, traffic), self.reference(traffic))
+            evaluation = self._evaluate(learned.agent, traffic)
+            if traffic == "normal":
+                result["epic"] = self.epic(learned.reward, evaluation)
+            sc = score(evaluation, self.reference(traffic))
             result[traffic] = {
                 "score": sc.score,
                 "score_ci95_scenarios": list(sc.ci95),
@@ -292,9 +314,16 @@ class Benchmark:
         atomic_write_text(self.run_dir(key) / RESULT_FILE, json.dumps(_finite(result), indent=1) + "\n")
         return result
 
-    def _learn(
-        self, key: RunKey, batch: EpisodeBatch, say: Callable[[str], None]
-    ) -> tuple[Agent | Mixture, float, dict[str, Any]]:
+    def epic(self, reward: np.ndarray | None, own: Evaluation) -> float | None:
+        """EPIC distance of a learned reward from w* over the pooled states of the expert's, the random
+        policy's and `own`'s first batch of held-out episodes in the normal traffic (None: no reward)."""
+        if reward is None:
+            return None
+        ref = self.reference("normal")
+        states = coverage_states([ref.expert.first_batch, ref.random.first_batch, own.first_batch])
+        return linear_epic(reward, self.weights, states, self.config.sim.n_bins)
+
+    def _learn(self, key: RunKey, batch: EpisodeBatch, say: Callable[[str], None]) -> Learned:
         cfg, params = self.config, self.config.sim
         if key.method == BC:
             source = {"expert": "dqn", "reward": self.reward_name}
@@ -312,7 +341,7 @@ class Benchmark:
                 learning_rate=bc.learning_rate,
             )
             jax.block_until_ready(net)
-            return net, time.perf_counter() - t0, {}
+            return Learned(net, time.perf_counter() - t0, None, {})
         if key.method == TRUE_REWARD:
             iterations = cfg.irl.iterations * cfg.irl.rl_iterations
             step = rl_step_dqn(cfg)  # one RL step of the loop; the reference gets all of them in one
@@ -322,7 +351,7 @@ class Benchmark:
             killed = (rl_dir / CHECKPOINT_DIR / CHECKPOINT_FILE).exists()  # continue where it stopped
             result = train(dqn, self.weights, params, out_dir=rl_dir, resume=killed)
             self.log(f"{key.name}: trained in {result.seconds:.1f} s")
-            return result.q_network, result.seconds, {"env_steps": dqn.total_steps}
+            return Learned(result.q_network, result.seconds, None, {"env_steps": dqn.total_steps})
         mu_e, _ = feature_expectations_from_batch(batch, gamma=cfg.dqn.gamma, n_bins=params.n_bins)
         method: Any = key.method  # a registered name (parse_methods checked it)
         irl_config = replace(
@@ -343,12 +372,15 @@ class Benchmark:
         choice = final_choice(irl_config, history)
         parts = loop_agent(irl_config, history, self.run_dir(key))
         agent: Agent | Mixture = parts[0][0] if len(parts) == 1 else parts
+        # One policy pi(i), i >= 1, was trained on w(i) = ws[i - 1]; pi(0) and a mixture have no one reward.
+        (only, _), *rest = choice.items()
+        reward = None if rest or only == 0 else np.asarray(history.ws[only - 1], np.float64)
         extra = {
             "iterations": history.done,
             "t": history.ts[-1],
             "final_policy": {str(i): p for i, p in sorted(choice.items())},
         }
-        return agent, float(sum(history.seconds)), extra
+        return Learned(agent, float(sum(history.seconds)), reward, extra)
 
 
 def _finite(value: Any) -> Any:
@@ -372,7 +404,8 @@ def aggregate(
 ) -> list[dict[str, Any]]:
     """One row per method and number of demonstrations, over the seeds that finished: the mean score
     with its 95% Student-t interval over seeds ([lo, hi]; None for a single seed), the mean collision
-    rate, feature gap and seconds; the harder traffic's under `harder_*`."""
+    rate, feature gap and seconds; the harder traffic's under `harder_*`; the mean EPIC distance of the
+    learned rewards from w* (None where no run has one)."""
     rows = []
     for method in methods:
         for n in demo_counts(method, demos):
@@ -388,6 +421,7 @@ def aggregate(
                 row[f"{prefix}score_ci95"] = None if math.isnan(half) else [mean - half, mean + half]
                 row[f"{prefix}collision_rate"] = _mean([r[traffic]["collision_rate"] for r in cell])
                 row[f"{prefix}feature_gap"] = _mean([r[traffic]["feature_gap"] for r in cell])
+            row["epic"] = _mean([r.get("epic") for r in cell])  # runs stored before EPIC lack it
             row["seconds"] = _mean([r["seconds"] for r in cell])
             rows.append(_finite(row))
     return rows

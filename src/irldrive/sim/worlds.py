@@ -76,7 +76,7 @@ class World:
         return f"{self.name}:" + ",".join(f"sim.{k}={_toml(v)}" for k, v in self.overrides)
 
     def describe(self) -> str:
-        """"name (field=value, ...)", or "name (the base settings)"."""
+        """ "name (field=value, ...)", or "name (the base settings)"."""
         fields = ", ".join(f"{k}={_toml(v)}" for k, v in self.overrides) or "the base settings"
         return f"{self.name} ({fields})"
 
@@ -109,8 +109,7 @@ def resolve_world(spec: str, base: SimParams) -> World:
     if ":" not in text:
         if text not in WORLDS:
             raise UserError(
-                f"world {spec!r}: unknown (shipped: {', '.join(WORLDS)}; or give "
-                "name:sim.field=value,...)"
+                f"world {spec!r}: unknown (shipped: {', '.join(WORLDS)}; or give name:sim.field=value,...)"
             )
         try:
             params = WORLDS[text].apply(base)
