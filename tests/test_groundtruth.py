@@ -19,8 +19,8 @@ from irldrive.experts.scripted import ScriptedStyle, scripted_policy
 from irldrive.groundtruth import experts
 from irldrive.groundtruth.catalog import resolve_reward, shipped_rewards
 from irldrive.groundtruth.score import Reference, mean_ci95, reference, score
-from irldrive.groundtruth.traffic import harder_traffic
 from irldrive.sim.core import observe
+from irldrive.sim.dense_traffic import harder_traffic
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import random_policy, rollout_episodes, straight_policy
 from irldrive.sim.scenarios import fixed_scenario, random_scenarios

@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from irldrive.errors import UserError
-from irldrive.groundtruth.traffic import harder_traffic
+from irldrive.sim.dense_traffic import harder_traffic
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import random_policy, rollout_episodes
 from irldrive.sim.scenarios import random_scenarios

@@ -15,7 +15,7 @@ Protocol, for a reward w* (`catalog.resolve_reward`):
                 w* exactly: the line between "IRL did not find the reward" and "the RL step is short"
     score       the learned policy (for IRL the loop's `final_choice`: one network or a mixture) on
                 eval.episodes held-out scenarios (eval.seed) of the normal traffic and of
-                `traffic.harder_traffic`, each against the expert and the random policy on the same
+                `irldrive.sim.dense_traffic.harder_traffic`, each against the expert and the random policy on the same
                 scenarios (`score.score`): score, collision rate, feature gap ||mu_E - mu_A||
     epic        an IRL method's learned reward (the reward its final policy was trained on) against w*:
                 `eval.epic` over the pooled states of the expert's, the random policy's and this
@@ -58,7 +58,6 @@ from irldrive.groundtruth import experts
 from irldrive.groundtruth.experts import expert_key
 from irldrive.groundtruth.score import Reference, mean_ci95, reference, score
 from irldrive.groundtruth.settings import BenchmarkConfig
-from irldrive.groundtruth.traffic import harder_traffic
 from irldrive.io import atomic_write_text
 from irldrive.irl.final_agent import loop_agent
 from irldrive.irl.loop import final_choice, rl_step_dqn, run_irl
@@ -66,6 +65,7 @@ from irldrive.irl.methods import method_names
 from irldrive.rl.network import QNetwork
 from irldrive.rl.session import train
 from irldrive.runfiles import CHECKPOINT_DIR, CHECKPOINT_FILE, irl_dir
+from irldrive.sim.dense_traffic import harder_traffic
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch
 from irldrive.sim.scenarios import random_scenarios
@@ -78,7 +78,7 @@ METHODS = (BC, *method_names(), TRUE_REWARD)
 """Every method, in the order tables list them: the two of the benchmark's own and every registered
 IRL method between them."""
 TRAFFIC = ("normal", "harder")
-"""The held-out traffic settings: the demonstrations' own, and `traffic.harder_traffic`."""
+"""The held-out traffic settings: the demonstrations' own, and `irldrive.sim.dense_traffic.harder_traffic`."""
 SETTINGS_FILE = "benchmark.json"
 RESULT_FILE = "result.json"
 LOG_FILE = "benchmark.log"

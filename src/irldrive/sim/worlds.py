@@ -21,7 +21,7 @@ from typing import Any
 
 from irldrive.config import differing_fields, from_dict, merge_tables, parse_override, to_dict
 from irldrive.errors import UserError
-from irldrive.groundtruth.traffic import harder_traffic
+from irldrive.sim.dense_traffic import harder_traffic
 from irldrive.sim.params import SimParams
 
 
@@ -48,7 +48,7 @@ WORLDS: dict[str, WorldRecipe] = {
         _fields(steer_angle=math.pi / 18),
     ),
     "dense": WorldRecipe(
-        "denser, faster traffic (irldrive.groundtruth.traffic.harder_traffic)", harder_traffic
+        "denser, faster traffic (irldrive.sim.dense_traffic.harder_traffic)", harder_traffic
     ),
     "narrow": WorldRecipe("3.5 m lanes (the defaults: 4)", _fields(lane_width=3.5)),
 }

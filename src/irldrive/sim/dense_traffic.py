@@ -1,4 +1,5 @@
-"""Harder held-out traffic: denser and faster cars than the demonstrations were driven in.
+"""Denser, faster traffic than the demonstrations were driven in: the `dense` world and the ground-truth
+benchmark's harder held-out traffic.
 
 A learner that only copies what it saw (behaviour cloning) meets states here that its data never
 held; one that recovered the reward should still drive well. Only the traffic changes, never the
