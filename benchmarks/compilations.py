@@ -10,8 +10,8 @@ is code running operation by operation outside `jax.jit` (each operation its own
 once per process): this is how a fresh machine's `irldrive reproduce` was found compiling 508
 programs where 87 were needed. With `IRLDRIVE_JAX_CACHE=<an empty folder>` it shows what a fresh
 machine compiles; with the cache filled, what every run still compiles. Pin it to one core
-(`taskset -c 0`) so that the warm-up process (`irldrive.warm_up`), which needs a second one, stays
-out of the picture.
+(`taskset -c 0`) so that the final agent's second process, which needs a second one, stays out of
+the picture.
 """
 
 from __future__ import annotations

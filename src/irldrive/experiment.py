@@ -18,6 +18,7 @@ from typing import Any, Literal
 from irldrive.config import apply_overrides, from_dict, preset, read_toml, to_dict
 from irldrive.errors import UserError
 from irldrive.experts.scripted import ScriptedStyle
+from irldrive.irl.methods import get_method, method_names
 from irldrive.rl.config import DQNConfig
 from irldrive.sim.params import SimParams
 
@@ -37,14 +38,9 @@ def _positive_int(value: object) -> bool:
 
 
 def _check_method(name: str) -> None:
-    """ValueError naming the known methods unless `name` is an IRL method."""
-    # TODO(lead): the IRL registry replaces this shim: call irldrive.irl.methods.get_method(name)
-    # (its unknown-name error, turned into a ValueError here) and delete _KNOWN_METHODS.
-    if name not in _KNOWN_METHODS:
-        raise ValueError(f"unknown IRL method {name!r} (known: {', '.join(_KNOWN_METHODS)})")
-
-
-_KNOWN_METHODS = ("projection", "max_margin", "mwal")
+    """ValueError naming the known methods unless `name` is a registered IRL method."""
+    if name not in method_names():
+        raise ValueError(f"unknown IRL method {name!r} (known: {', '.join(method_names())})")
 
 
 @dataclass(frozen=True)
@@ -157,7 +153,7 @@ class ExperimentConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
 
     def __post_init__(self) -> None:
-        if self.final.retrain and (self.irl.method == "mwal" or self.irl.final_policy == "mixture"):
+        if self.final.retrain and not get_method(self.irl.method).has_single_reward(self.irl.final_policy):
             raise ValueError(
                 "final.retrain: a mixture of policies (irl.final_policy = 'mixture', or MWAL's) has no "
                 "single reward to train the final agent on; set final.retrain = false"
