@@ -1,5 +1,6 @@
 """`irldrive benchmark-irl`: the command end to end on tiny settings (JSON rows, files, resuming,
-adding seeds), refused inputs before any training, and the aggregation over seeds."""
+adding seeds), refused inputs before any training, and the aggregation over seeds; then
+`irldrive benchmark-transfer` end to end in the same folder, on its learning runs."""
 
 from __future__ import annotations
 
@@ -15,14 +16,28 @@ from scipy import stats
 from irldrive.cli import main
 from irldrive.commands.benchmark_irl import METHOD_LABELS, parse_demos, parse_methods, parse_seeds
 from irldrive.errors import UserError
-from irldrive.groundtruth import benchmark, experts
+from irldrive.groundtruth import benchmark, experts, transfer
 from irldrive.groundtruth.benchmark import aggregate, plan
 from irldrive.groundtruth.settings import BCSettings, load_config
+from irldrive.groundtruth.transfer import AS_LEARNED, LOOP, RETRAINED
+from irldrive.irl import dqn_step
 from irldrive.irl.methods import method_names
 from irldrive.rl.network import init_q_network
 from irldrive.sim.params import SimParams
 
 KEYS = {"method", "demos", "score", "score_ci95", "collision_rate", "feature_gap", "epic", "seconds"}
+TRANSFER_KEYS = {
+    "method",
+    "world",
+    "demos",
+    "seeds",
+    "score",
+    "score_ci95",
+    "collision_rate",
+    "epic",
+    "seconds",
+}
+PNG = b"\x89PNG\r\n\x1a\n"
 HARDER_KEYS = {"harder_score", "harder_score_ci95", "harder_collision_rate", "harder_feature_gap"}
 
 
@@ -117,6 +132,78 @@ def test_other_settings_in_the_same_out_are_refused(quick_run, capsys, monkeypat
     assert main([*argv, "--set", "irl.iterations=3"]) == 2
     err = capsys.readouterr().err
     assert "other settings" in err and len(err.strip().splitlines()) == 1
+
+
+def test_quick_transfer_end_to_end_on_the_learning_of_benchmark_irl(quick_run, capsys, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    # In benchmark-irl's --out, the transfer benchmark reuses its paper expert and its learning runs
+    # at 2 demonstrations (when the module's end-to-end test ran first; else it learns them itself).
+    root, _ = quick_run
+    out = root / "out"
+    if (out / "benchmark.json").exists():
+        monkeypatch.setattr(dqn_step, "train", _no_training)  # the IRL loops' RL steps
+    argv = ["benchmark-transfer", "--reward", "keep_right", "--quick", "--json", "--no-progress"]
+    argv += [
+        "--worlds",
+        "wide:sim.lane_width=4.5",
+        "--out",
+        str(out),
+        "--expert-cache",
+        str(root / "experts"),
+    ]
+    assert main(argv) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [(r["method"], r["policy"]) for r in rows] == [
+        ("bc", AS_LEARNED),
+        ("projection", RETRAINED),
+        ("projection", LOOP),
+        ("max_margin", RETRAINED),
+        ("max_margin", LOOP),
+        ("mwal", LOOP),  # a mixture: no single reward to retrain on
+        ("true_reward", RETRAINED),
+    ]
+    for row in rows:
+        assert set(row) >= TRANSFER_KEYS and row["world"] == "wide" and row["seeds"] == 1
+        assert math.isfinite(row["score"]) and row["score_ci95"] is None
+        assert 0.0 <= row["collision_rate"] <= 1.0 and row["seconds"] >= 0.0
+        assert row["demos"] == (0 if row["method"] == "true_reward" else 2)
+        if row["method"] in ("projection", "max_margin"):
+            assert 0.0 <= row["epic"] <= 1.0
+        else:
+            assert row["epic"] is None
+
+    results = json.loads((out / "transfer_results.json").read_text())
+    assert results["rows"] == rows and len(results["cells"]) == 7
+    ref = results["reference"]["wide"]
+    assert ref["world"] == "wide (lane_width=4.5)" and ref["expert_return"] > ref["random_return"]
+    assert ref["expert_seconds"] > 0.0
+    # The world's own expert, not the paper's: two experts in the cache.
+    assert len(list((root / "experts").glob("expert-*/q_network.npz"))) == 2
+    # the score is the normalised true return against the world's references
+    bc = next(c for c in results["cells"] if c["method"] == "bc")
+    expected = (bc["return"] - ref["random_return"]) / (ref["expert_return"] - ref["random_return"])
+    assert bc["score"] == pytest.approx(expected)
+    # retraining adds its own time to the learning's, and leaves the network, not the checkpoint
+    retrained = next(c for c in results["cells"] if c["method"] == "projection" and c["policy"] == RETRAINED)
+    loop = next(c for c in results["cells"] if c["method"] == "projection" and c["policy"] == LOOP)
+    assert retrained["seconds"] == pytest.approx(loop["seconds"] + retrained["retrain_seconds"])
+    rl = out / "worlds" / "wide" / "projection-s0" / "rl"
+    assert (rl / "q_network.npz").exists() and not (rl / "checkpoints").exists()
+    table = (out / "transfer_table.md").read_text()
+    assert "| policy | wide |" in table and "| projection, retrained |" in table
+    assert "--worlds wide:sim.lane_width=4.5" in table
+    for name in ("transfer_scores.png", "transfer_paths.png"):
+        assert (out / name).read_bytes()[:8] == PNG
+
+    # A second call finds every cell finished and every expert cached: nothing is trained again.
+    for module, name in ((benchmark, "run_irl"), (benchmark, "train_bc"), (transfer, "train"), (experts, "train")):  # fmt: skip
+        monkeypatch.setattr(module, name, _no_training)
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out) == rows
+
+    # Other settings in the same --out are refused in one line.
+    assert main([*argv, "--demos", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "other settings" in err and "\n" not in err
 
 
 @pytest.mark.parametrize(

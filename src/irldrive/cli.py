@@ -27,6 +27,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "render",
     "drive",
     "benchmark_irl",
+    "benchmark_transfer",
 )
 
 

@@ -289,7 +289,7 @@ class Benchmark:
         if done is not None:
             return done
         batch = first_episodes(self.demos(key.seed, max_demos), key.demos)
-        learned = self._learn(key, batch, say)
+        learned = self.learn(key, batch, say)
         result: dict[str, Any] = {
             "method": key.method,
             "demos": key.demos,
@@ -311,7 +311,7 @@ class Benchmark:
                 "collision_rate": sc.collision_rate,
                 "feature_gap": sc.feature_gap,
             }
-        atomic_write_text(self.run_dir(key) / RESULT_FILE, json.dumps(_finite(result), indent=1) + "\n")
+        atomic_write_text(self.run_dir(key) / RESULT_FILE, json.dumps(finite(result), indent=1) + "\n")
         return result
 
     def epic(self, reward: np.ndarray | None, own: Evaluation) -> float | None:
@@ -323,7 +323,9 @@ class Benchmark:
         states = coverage_states([ref.expert.first_batch, ref.random.first_batch, own.first_batch])
         return linear_epic(reward, self.weights, states, self.config.sim.n_bins)
 
-    def _learn(self, key: RunKey, batch: EpisodeBatch, say: Callable[[str], None]) -> Learned:
+    def learn(self, key: RunKey, batch: EpisodeBatch, say: Callable[[str], None]) -> Learned:
+        """Learn one run's policy from its demonstrations `batch` (IRL: continuing or reading back
+        the loop in the run's folder; BC: trained afresh, deterministic under its seed)."""
         cfg, params = self.config, self.config.sim
         if key.method == BC:
             source = {"expert": "dqn", "reward": self.reward_name}
@@ -383,18 +385,18 @@ class Benchmark:
         return Learned(agent, float(sum(history.seconds)), reward, extra)
 
 
-def _finite(value: Any) -> Any:
+def finite(value: Any) -> Any:
     """NaN and infinities as None, recursively (JSON has no NaN)."""
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
+        return {k: finite(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
+        return [finite(v) for v in value]
     return value
 
 
-def _mean(values: Sequence[float | None]) -> float | None:
+def mean_or_none(values: Sequence[float | None]) -> float | None:
     vals = [v for v in values if v is not None]
     return float(np.mean(vals)) if vals else None
 
@@ -419,9 +421,9 @@ def aggregate(
                 mean, half = mean_ci95(scores)
                 row[f"{prefix}score"] = mean
                 row[f"{prefix}score_ci95"] = None if math.isnan(half) else [mean - half, mean + half]
-                row[f"{prefix}collision_rate"] = _mean([r[traffic]["collision_rate"] for r in cell])
-                row[f"{prefix}feature_gap"] = _mean([r[traffic]["feature_gap"] for r in cell])
-            row["epic"] = _mean([r.get("epic") for r in cell])  # runs stored before EPIC lack it
-            row["seconds"] = _mean([r["seconds"] for r in cell])
-            rows.append(_finite(row))
+                row[f"{prefix}collision_rate"] = mean_or_none([r[traffic]["collision_rate"] for r in cell])
+                row[f"{prefix}feature_gap"] = mean_or_none([r[traffic]["feature_gap"] for r in cell])
+            row["epic"] = mean_or_none([r.get("epic") for r in cell])  # runs stored before EPIC lack it
+            row["seconds"] = mean_or_none([r["seconds"] for r in cell])
+            rows.append(finite(row))
     return rows

@@ -1,0 +1,420 @@
+"""`irldrive benchmark-transfer`: rewards learned in `paper`, policies retrained on them in changed
+worlds (see `irldrive.groundtruth.transfer` for the protocol and the files); prints and writes the
+table (method x world), a figure of the scores and a figure of the paths."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.table import Table
+
+from irldrive.commands.benchmark_irl import METHOD_LABELS, parse_methods, parse_seeds
+from irldrive.commands.common import add_config_arguments
+from irldrive.errors import UserError
+from irldrive.groundtruth.benchmark import BC, METHODS, TRUE_REWARD
+from irldrive.groundtruth.catalog import resolve_reward, shipped_rewards
+from irldrive.groundtruth.settings import load_config
+from irldrive.groundtruth.transfer import (
+    EPISODE_FILE,
+    LOOP,
+    RETRAINED,
+    Cell,
+    Transfer,
+    aggregate,
+    load_episode,
+    plan,
+)
+from irldrive.io import atomic_write_text
+from irldrive.render.drawing import draw_cars, draw_paths, draw_road, new_figure, path_x_range, save_figure
+from irldrive.sim.worlds import World, resolve_worlds, world_names
+
+DEFAULT_WORLDS = "fast,gentle_steering,dense,narrow"
+DEFAULT_DEMOS = 90
+DEFAULT_SEEDS = 3
+QUICK_WORLDS = "fast,narrow"
+QUICK_DEMOS = 2
+QUICK_SEEDS = 1
+# Named apart from benchmark-irl's files: an --out may hold both benchmarks (the transfer benchmark then
+# reuses benchmark-irl's learning runs of the same settings).
+TABLE_FILE = "transfer_table.md"
+RESULTS_FILE = "transfer_results.json"
+SCORES_FIGURE = "transfer_scores.png"
+PATHS_FIGURE = "transfer_paths.png"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "benchmark-transfer",
+        help="learn a reward where the demonstrations were driven, retrain on it in changed worlds",
+        description=(
+            "Each method learns from an optimal expert's demonstrations in the paper's world; then, in "
+            "each test world, behaviour cloning's policy drives as it is, each IRL method's learned "
+            "reward trains a fresh DQN there (and the IRL loop's own policy drives unretrained), and "
+            "everything is scored against an expert retrained on the reward in that world (1) and "
+            "the random policy (0). Resumable: finished cells in --out are skipped, experts are cached "
+            "by reward and world."
+        ),
+    )
+    p.add_argument(
+        "--reward",
+        required=True,
+        help=f"a shipped reward ({', '.join(shipped_rewards())}) or a reward file (.toml or .npy of weights)",
+    )
+    p.add_argument(
+        "--worlds",
+        default=None,
+        help=(
+            f"test worlds: shipped ({', '.join(world_names())}) or name:sim.field=value,... "
+            f"(default {DEFAULT_WORLDS}; --quick: {QUICK_WORLDS})"
+        ),
+    )
+    p.add_argument(
+        "--demos",
+        default=None,
+        help=f"number of demonstrations (default {DEFAULT_DEMOS}; --quick: {QUICK_DEMOS})",
+    )
+    p.add_argument("--seeds", default=None, help=f"seeds (default {DEFAULT_SEEDS}; --quick: {QUICK_SEEDS})")
+    p.add_argument("--methods", default=",".join(METHODS), help=f"methods (default {','.join(METHODS)})")
+    add_config_arguments(p)
+    p.add_argument("--out", type=Path, default=Path("runs") / "transfer", help="output folder")
+    p.add_argument(
+        "--expert-cache",
+        type=Path,
+        default=Path("runs") / "experts",
+        help="folder of the cached experts (default runs/experts)",
+    )
+    p.add_argument(
+        "--json", action="store_true", help="print the rows as JSON (one per method, policy and world)"
+    )
+    p.add_argument("--quick", action="store_true", help="tiny budgets (for tests; the scores mean little)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def parse_demos(text: str) -> int:
+    """'90' -> 90; UserError unless a positive integer."""
+    if not (text.strip().isdigit() and int(text) >= 1):
+        raise UserError(f"--demos {text!r}: expected one positive integer (the number of demonstrations)")
+    return int(text)
+
+
+def run(args: argparse.Namespace) -> int:
+    # Every input is checked before any training starts.
+    methods = parse_methods(args.methods)
+    demos = parse_demos(args.demos or str(QUICK_DEMOS if args.quick else DEFAULT_DEMOS))
+    seeds = parse_seeds(args.seeds or str(QUICK_SEEDS if args.quick else DEFAULT_SEEDS))
+    config, bench = load_config(args.config, args.set, quick=args.quick)
+    worlds = resolve_worlds(args.worlds or (QUICK_WORLDS if args.quick else DEFAULT_WORLDS), config.sim)
+    name, weights = resolve_reward(args.reward, config.sim)
+    tb = Transfer(
+        reward_name=name,
+        weights=weights,
+        config=config,
+        bench=bench,
+        worlds=worlds,
+        demos=demos,
+        out=args.out,
+        expert_cache=args.expert_cache,
+    )
+    tb.start()
+    err = Console(stderr=True)
+    show = not args.no_progress
+    say_err = lambda m: err.print(m, highlight=False)  # noqa: E731
+    # The experts first (each a long training of its own, with its own bar): the source world's, whose
+    # demonstrations every method learns from, then each test world's.
+    tb.source.expert(progress=show and not args.json, say=say_err)
+    for world in worlds:
+        tb.expert(world.name, progress=show and not args.json, say=say_err)
+
+    cells = plan(methods, worlds, seeds, config)
+    results = []
+    progress = Progress(
+        TextColumn("[bold]transfer[/bold] {task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("cells"),
+        TimeElapsedColumn(),
+        TextColumn("left"),
+        TimeRemainingColumn(),
+        console=err,
+        disable=not show,
+    )
+    with progress:
+        task = progress.add_task("", total=len(cells))
+        for cell in cells:
+            label = f"{cell.world}/{cell.name}"
+            progress.update(task, description=label)
+
+            def say(message: str, label: str = label) -> None:
+                progress.update(task, description=f"{label}: {message[:60]}")
+
+            results.append(tb.run(cell, say=say))
+            progress.advance(task)
+
+    world_list = [w.name for w in worlds]
+    rows = aggregate(results, methods, world_list)
+    refs = tb.reference_summary()
+    command = _command_line(args, methods, worlds, demos, seeds)
+    payload = {
+        "reward": name,
+        "command": command,
+        "methods": list(methods),
+        "worlds": world_list,
+        "demos": demos,
+        "seeds": seeds,
+        "reference": refs,
+        "rows": rows,
+        "cells": results,
+        "settings": tb.settings(),
+    }
+    atomic_write_text(args.out / RESULTS_FILE, json.dumps(payload, indent=1) + "\n")
+    atomic_write_text(
+        args.out / TABLE_FILE, markdown_table(rows, refs, reward=name, seeds=seeds, command=command)
+    )
+    scores_figure(rows, results, world_list, args.out / SCORES_FIGURE, reward=name, seeds=seeds)
+    paths_figure(tb, methods, worlds, args.out / PATHS_FIGURE, reward=name)
+    if args.json:
+        print(json.dumps(rows, indent=1))
+    else:
+        console = Console()
+        console.print(rich_table(rows, refs, reward=name, seeds=seeds))
+        console.print(
+            f"wrote {args.out / TABLE_FILE}, {RESULTS_FILE}, {SCORES_FIGURE} and {PATHS_FIGURE}",
+            highlight=False,
+        )
+    return 0
+
+
+def _command_line(
+    args: argparse.Namespace, methods: tuple[str, ...], worlds: tuple[World, ...], demos: int, seeds: int
+) -> str:
+    specs = ",".join(w.name if w.name in world_names() else w.spec for w in worlds)
+    parts = [
+        "irldrive benchmark-transfer",
+        f"--reward {args.reward}",
+        f"--demos {demos}",
+        f"--seeds {seeds}",
+        f"--worlds {specs}",
+    ]
+    if methods != METHODS:
+        parts.append(f"--methods {','.join(methods)}")
+    if args.config is not None:
+        parts.append(f"--config {args.config}")
+    parts += [f"--set {s}" for s in args.set]
+    if args.quick:
+        parts.append("--quick")
+    return " ".join(parts)
+
+
+def row_label(method: str, policy: str) -> str:
+    """'projection, retrained' style labels: which method, and which of its policies."""
+    if method == BC:
+        return "BC"
+    if method == TRUE_REWARD:
+        return "DQN on w*"
+    return f"{METHOD_LABELS[method]}, {'retrained' if policy == RETRAINED else 'loop policy'}"
+
+
+def _score_text(row: dict[str, Any]) -> str:
+    value, ci = row["score"], row["score_ci95"]
+    if value is None:
+        return "-"
+    return f"{value:.2f}" if ci is None else f"{value:.2f} ± {(ci[1] - ci[0]) / 2:.2f}"
+
+
+def _pct(value: float | None) -> str:
+    return "-" if value is None else f"{100 * value:.1f}%"
+
+
+def _num(value: float | None, digits: int = 3) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def _row_keys(rows: list[dict[str, Any]]) -> list[tuple[str, str]]:
+    """The (method, policy) pairs of the rows, in the rows' order, each once."""
+    keys: list[tuple[str, str]] = []
+    for r in rows:
+        if (r["method"], r["policy"]) not in keys:
+            keys.append((r["method"], r["policy"]))
+    return keys
+
+
+def _worlds_of(rows: list[dict[str, Any]]) -> list[str]:
+    out: list[str] = []
+    for r in rows:
+        if r["world"] not in out:
+            out.append(r["world"])
+    return out
+
+
+def _grid(rows: list[dict[str, Any]]) -> tuple[list[str], list[list[str]]]:
+    """The method x world table: a header and one line per (method, policy); each world's cell is
+    "score ± CI (collisions), EPIC"."""
+    worlds = _worlds_of(rows)
+    header = ["policy", *worlds]
+    lines = []
+    for method, policy in _row_keys(rows):
+        cells = [row_label(method, policy)]
+        for world in worlds:
+            r = next(
+                (r for r in rows if (r["method"], r["policy"], r["world"]) == (method, policy, world)), None
+            )
+            if r is None:
+                cells.append("-")
+                continue
+            text = f"{_score_text(r)} ({_pct(r['collision_rate'])})"
+            if r["epic"] is not None:
+                text += f", EPIC {r['epic']:.2f}"
+            cells.append(text)
+        lines.append(cells)
+    return header, lines
+
+
+def _reference_lines(refs: dict[str, dict[str, Any]]) -> list[str]:
+    lines = []
+    for r in refs.values():
+        trained = "" if r["expert_seconds"] is None else f", trained in {r['expert_seconds'] / 60:.1f} min"
+        lines.append(
+            f"{r['world']}: expert return {r['expert_return']:.2f} (collisions {_pct(r['expert_collision_rate'])}"
+            f"{trained}), random policy {r['random_return']:.2f} ({_pct(r['random_collision_rate'])})"
+        )
+    return lines
+
+
+def rich_table(
+    rows: list[dict[str, Any]], refs: dict[str, dict[str, Any]], *, reward: str, seeds: int
+) -> Table:
+    """The table for the terminal."""
+    header, lines = _grid(rows)
+    table = Table(
+        title=f"benchmark-transfer: reward {reward}, {seeds} seed{'s' if seeds > 1 else ''} per cell "
+        "(score ± 95% CI (collisions), EPIC)",
+        caption="\n".join(_reference_lines(refs)),
+    )
+    for col in header:
+        table.add_column(col, justify="left" if col == "policy" else "right")
+    for line in lines:
+        table.add_row(*line)
+    return table
+
+
+def markdown_table(
+    rows: list[dict[str, Any]], refs: dict[str, dict[str, Any]], *, reward: str, seeds: int, command: str
+) -> str:
+    """table.md: the command, the method x world table, and the references."""
+    header, lines = _grid(rows)
+    text = [
+        f"Reward `{reward}`, {seeds} seed(s) per cell. Every method learned from the same demonstrations "
+        "in `paper`; each cell is the score in that world (0 = random policy, 1 = the expert retrained "
+        "on w* there) ± its 95% interval over seeds, the collision rate, and the EPIC distance of the "
+        "learned reward from w* over the world's expert's, random policy's and the policy's own "
+        "held-out states. BC drives as it learned; 'retrained' is a fresh DQN trained in the world on "
+        "the method's learned reward; 'loop policy' is the IRL loop's own policy from `paper`, "
+        "unretrained; DQN on w* is the same retraining on the true reward (the RL step's ceiling).",
+        "",
+        f"`{command}`",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "|".join("---" if c == "policy" else "---:" for c in header) + "|",
+    ]
+    text += ["| " + " | ".join(line) + " |" for line in lines]
+    text.append("")
+    text += [f"- {line}" for line in _reference_lines(refs)]
+    return "\n".join(text) + "\n"
+
+
+def scores_figure(
+    rows: list[dict[str, Any]],
+    cells: list[dict[str, Any]],
+    worlds: list[str],
+    path: Path,
+    *,
+    reward: str,
+    seeds: int,
+) -> Path:
+    """Score per world: one marker per (method, policy) with its 95% interval over seeds (from two
+    seeds on) and each seed's score as a dot, side by side within the world's slot."""
+    keys = _row_keys(rows)
+    fig, axes = new_figure(figsize=(max(6.0, 1.9 * len(worlds) + 2.5), 3.8))
+    ax = axes[0]
+    width = 0.8 / max(len(keys), 1)
+    for j, (method, policy) in enumerate(keys):
+        colour = f"C{j % 10}"
+        offset = (j - (len(keys) - 1) / 2) * width
+        mine = [r for r in rows if (r["method"], r["policy"]) == (method, policy)]
+        xs = [worlds.index(r["world"]) + offset for r in mine]
+        ys = [r["score"] for r in mine]
+        lo = [r["score"] - r["score_ci95"][0] if r["score_ci95"] else 0.0 for r in mine]
+        hi = [r["score_ci95"][1] - r["score"] if r["score_ci95"] else 0.0 for r in mine]
+        marker = "s" if policy == LOOP else "o"
+        ax.errorbar(
+            xs, ys, yerr=[lo, hi], fmt=marker, color=colour, capsize=2, label=row_label(method, policy)
+        )
+        dots = [
+            (worlds.index(c["world"]) + offset, c["score"])
+            for c in cells
+            if (c["method"], c["policy"]) == (method, policy) and c["score"] is not None
+        ]
+        if dots:
+            ax.scatter(*zip(*dots, strict=True), color=colour, s=8, alpha=0.5)
+    ax.axhline(1.0, color="0.4", linestyle="--", linewidth=0.8)
+    ax.axhline(0.0, color="0.4", linestyle=":", linewidth=0.8)
+    ax.set_xticks(range(len(worlds)), worlds)
+    ax.set_ylabel("score (1 = expert retrained there, 0 = random)")
+    ax.grid(alpha=0.3, axis="y")
+    fig.legend(fontsize=7, loc="outside right upper")
+    ax.set_title(f"reward {reward}: learned in paper, scored in each world ({seeds} seed{'s' if seeds > 1 else ''})",
+                 fontsize=10)  # fmt: skip
+    return save_figure(fig, path, dpi=100)
+
+
+def paths_figure(
+    tb: Transfer, methods: tuple[str, ...], worlds: tuple[World, ...], path: Path, *, reward: str
+) -> Path:
+    """One road per world: the first held-out episode of seed 0 as driven by the expert retrained there
+    (black), behaviour cloning and each IRL method's retrained DQN, with the other cars at the start;
+    a cross where a path ended in a collision."""
+    fig, axes = new_figure(nrows=len(worlds), figsize=(11.0, 2.2 * len(worlds) + 0.6))
+    for ax, world in zip(np.atleast_1d(axes), worlds, strict=True):
+        ref = tb.reference(world.name)
+        batch = ref.expert.first_batch
+        n = int(np.asarray(batch.length)[0]) + 1
+        paths = [np.asarray(batch.ego)[0, :n, :2]]
+        labels = ["expert (retrained here)"]
+        crashes = [bool(np.asarray(batch.collision)[0])]
+        for method in methods:
+            policy = RETRAINED if method != BC else "as_learned"
+            file = tb.cell_dir(Cell(method, policy, world.name, 0)) / EPISODE_FILE
+            if method == TRUE_REWARD or not file.exists():
+                continue
+            episode = load_episode(file)
+            paths.append(episode["ego"][:, :2])
+            labels.append(row_label(method, policy))
+            crashes.append(bool(episode["collision"]))
+        active = np.asarray(batch.car_active)[0, 0]
+        cars = np.asarray(batch.cars)[0, 0, active, :2]
+        x_range = path_x_range([*paths, cars.reshape(-1, 2)], margin=world.params.car_length)
+        draw_road(ax, world.params, x_range)
+        draw_cars(ax, cars, world.params, label="other cars at the start")
+        colours = ["#111111", "#e61414", "#ff9f1c", "#2ec4b6", "#9b5de5", "#3a86ff", "#f15bb5"]
+        draw_paths(ax, paths, labels, colours=colours[: len(paths)], legend=False)
+        for p, crashed, colour in zip(paths, crashes, colours, strict=False):
+            if crashed:
+                ax.plot([p[-1, 0]], [p[-1, 1]], "X", color=colour, markersize=9, zorder=4)
+        ax.set_title(world.describe(), fontsize="small")
+        ax.legend(fontsize=6, loc="upper left", ncol=3, framealpha=0.85)
+    fig.suptitle(f"reward {reward}: seed 0's first held-out road in each world (X: a collision)", fontsize=10)
+    return save_figure(fig, path, dpi=100)
