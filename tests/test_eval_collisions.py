@@ -35,9 +35,16 @@ def _state(ego: tuple[float, float, float], car_x: float, car_lane: int, active:
     )
 
 
+# Compiled once per batch size: eager, the rays' dozens of small operations would each dispatch on
+# their own, a second per call of the property test's examples.
+_batched_readings = jax.jit(jax.vmap(lambda s: sensor_distances(s, PARAMS)))
+
+
 def _readings(states: list[SimState]) -> np.ndarray:
-    stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *states)
-    return np.asarray(jax.vmap(lambda s: sensor_distances(s, PARAMS))(stacked))
+    # Padded to a multiple of 64 states (the last repeated) so that few batch sizes compile.
+    padded = states + [states[-1]] * (-len(states) % 64)
+    stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *padded)
+    return np.asarray(_batched_readings(stacked))[: len(states)]
 
 
 def _in_view(states: list[SimState]) -> np.ndarray:

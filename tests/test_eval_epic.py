@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 
-import jax
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
@@ -13,8 +12,7 @@ from hypothesis import strategies as st
 
 from irldrive.eval.epic import coverage_states, epic_distance, linear_epic, state_rewards
 from irldrive.sim.params import SimParams
-from irldrive.sim.rollout import random_policy, rollout_episodes, straight_policy
-from irldrive.sim.scenarios import random_scenarios
+from irldrive.sim.rollout import EpisodeBatch
 
 rewards = st.lists(st.floats(-100, 100), min_size=2, max_size=30).map(np.asarray)
 
@@ -79,16 +77,38 @@ def test_bad_input_is_refused() -> None:
         coverage_states([])
 
 
+def _batch(rng: np.random.Generator, lengths: list[int], horizon: int, params: SimParams) -> EpisodeBatch:
+    """Episodes of random bins that end after `lengths` steps (the fields coverage_states ignores are
+    zeros): a hand-made stand-in for a rollout, without compiling one."""
+    e, t1, k = len(lengths), horizon + 1, params.n_sensors
+    valid = np.arange(t1)[None, :] <= np.asarray(lengths)[:, None]
+    return EpisodeBatch(
+        bins=rng.integers(0, params.n_bins, size=(e, t1, k)).astype(np.int32),
+        distances=np.zeros((e, t1, k), np.float32),
+        ego=np.zeros((e, t1, 3), np.float32),
+        cars=np.zeros((e, t1, params.max_cars, 5), np.float32),
+        car_active=np.zeros((e, t1, params.max_cars), bool),
+        lane=np.zeros((e, t1), np.int32),
+        lateral_offset=np.zeros((e, t1), np.float32),
+        actions=np.zeros((e, horizon), np.int32),
+        valid=valid,
+        collision=np.zeros(e, bool),
+        length=np.asarray(lengths, np.int32),
+    )
+
+
 def test_coverage_pools_the_valid_states_of_several_batches() -> None:
     params = SimParams(max_steps=10)
-    k_init, k_run = jax.random.split(jax.random.key(1))
-    initial = random_scenarios(k_init, 3, params)
-    a = rollout_episodes(random_policy, k_run, initial, params)
-    b = rollout_episodes(straight_policy, k_run, initial, params)
+    rng = np.random.default_rng(1)
+    a = _batch(rng, [10, 3, 0], 10, params)
+    b = _batch(rng, [7, 10, 1], 10, params)
     states = coverage_states([a, b])
-    n = int(np.asarray(a.length).sum() + np.asarray(b.length).sum()) + 6  # s_0 .. s_length of 6 episodes
+    n = (10 + 3 + 0) + (7 + 10 + 1) + 6  # s_0 .. s_length of 6 episodes
     assert states.shape == (n, params.n_sensors) and states.dtype == np.int32
     np.testing.assert_array_equal(states[0], np.asarray(a.bins)[0, 0])
+    np.testing.assert_array_equal(states[11:15], np.asarray(a.bins)[1, :4])  # episode 2 after 11 states
+    np.testing.assert_array_equal(states[15], np.asarray(a.bins)[2, 0])  # a length-0 episode: s_0 only
+    np.testing.assert_array_equal(states[-2:], np.asarray(b.bins)[2, :2])
     w = np.random.default_rng(0).normal(size=params.n_features)
     assert linear_epic(w, 3.0 * w, states, params.n_bins) == pytest.approx(0.0, abs=1e-5)
     assert linear_epic(w, -w, states, params.n_bins) == pytest.approx(1.0, abs=1e-5)

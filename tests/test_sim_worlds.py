@@ -102,8 +102,11 @@ def test_a_field_simulator_params_lacks_is_named(field: str) -> None:
     assert str(e.value).startswith(f"world {spec!r}") and repr(field) in str(e.value)
 
 
-def test_a_short_rollout_runs_in_every_shipped_world() -> None:
-    for world in resolve_worlds(",".join(world_names()), SimParams(max_steps=12)):
+def test_a_short_rollout_runs_in_the_worlds_that_change_the_road_or_the_traffic() -> None:
+    # Each world compiles its own rollout (SimParams are static), some seconds each: the two whose
+    # roads or traffic differ drive here; `fast` and `gentle_steering` set one scalar of the car's
+    # motion (their params are checked above), and the transfer benchmark's test drives a custom world.
+    for world in resolve_worlds("narrow,dense", SimParams(max_steps=12)):
         k_init, k_run = jax.random.split(jax.random.key(0))
         out = rollout_episodes(random_policy, k_run, random_scenarios(k_init, 2, world.params), world.params)
         assert out.bins.shape == (2, 13, 13), world.name
