@@ -179,7 +179,7 @@ def test_reproduce_quick_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     printed = capsys.readouterr().out
     time_line = printed.strip().splitlines()[-2]
     assert re.fullmatch(
-        r"time: \d+m\d\ds \(demonstrations \d+ s, IRL \d+ s, final agent \d+ s, evaluation \d+ s, "
+        r"time: \d+m\d\ds \(demonstrations \d+ s, IRL \d+ s, loop evaluation \d+ s, final agent \d+ s, evaluation \d+ s, "
         r"report \d+ s\)",
         time_line,
     ), time_line

@@ -1,16 +1,20 @@
 """The stages of an experiment, in order, each a whole run in its own folder of the run directory
-(`irldrive.run_dirs`) that reads its input from the folders before it:
+(`irldrive.runfiles`) that reads its input from the folders before it:
 
     demonstrations   config.demos          -> demos/demos.npz
     irl_loop         demos/demos.npz       -> irl/ (the loop's weights, policies and feature expectations)
+    evaluate_loop,   irl/                  -> the expert's and the loop policy's evaluations (in
+      loop_figures                            memory) and the loop's figures/
     final_agent      irl/iterations/NN/weights.npy -> final/ (an `irldrive train` run) and q_network.npz
-    evaluate_run     irl/, final/          -> evaluation.json, table1.md, table1.csv
-    write_report     all of the above      -> report.md, figures/
+    evaluate_run     final/ and the above  -> evaluation.json, table1.md, table1.csv
+    write_report     all of the above      -> report.md, the final agent's figures
 
-The first three read back what exists (or continue it from its checkpoints), so calling the
-sequence again continues a killed run; evaluation and report are made again by every call. `irldrive reproduce` runs all five (`run_experiment`),
-`irldrive irl` the loop and the final agent on a demonstrations file; both start the final agent
-beside the loop's last RL step where its input allows (`FinalAgentBeside`).
+The demonstrations, the loop and the final agent read back what exists (or continue it from its
+checkpoints), so calling the sequence again continues a killed run; evaluations and figures are made
+again by every call. `irldrive reproduce` runs them all (`run_experiment`), `irldrive irl` the loop
+and the final agent on a demonstrations file. Both start the final agent in a second process beside
+the loop's last RL step where its input allows (`FinalAgentBeside`); the loop's evaluation and
+figures then run while it trains.
 """
 
 from __future__ import annotations
@@ -98,8 +102,8 @@ def run_experiment(
 
     final_beside: where the final agent's input is known before the loop ends (`FinalAgentBeside`),
     train it in a second `irldrive train` process from the loop's last RL step on."""
-    from irldrive.eval.evaluate import evaluate_run
-    from irldrive.eval.report import write_report
+    from irldrive.eval.evaluate import evaluate_loop, evaluate_run, load_run
+    from irldrive.eval.report import loop_figures, write_report
 
     clock = StageClock()
     with final_agent_beside(config, run, enabled=final_beside) as beside:
@@ -109,17 +113,23 @@ def run_experiment(
         log("[2/5] the IRL loop")
         history = irl_loop(config, demos, run, resume=resume, progress=progress, log=log)
         clock.lap("IRL")
-        log("[3/5] the final agent")
+        # What needs no final agent, made while the second process (if any) still trains it.
+        log(
+            f"[3/5] the expert and the loop's policy on {config.eval.episodes} held-out scenarios; the loop's figures"
+        )
+        loop = evaluate_loop(Path(run))
+        figures = loop_figures(load_run(Path(run)))
+        clock.lap("loop evaluation")
+        log("[4/5] the final agent")
         if beside is not None:
             beside.finish(history, log=log)
         final_agent(config, history, run, progress=progress, log=log)
         clock.lap("final agent")
-    log(f"[4/5] evaluation on {config.eval.episodes} held-out scenarios")
-    evaluation = evaluate_run(Path(run))
+    log("[5/5] the final agent's evaluation; the report")
+    evaluation = evaluate_run(Path(run), loop=loop)
     log(evaluation_summary(evaluation))
     clock.lap("evaluation")
-    log("[5/5] figures and report")
-    report = write_report(Path(run))
+    report = write_report(Path(run), loop_figure_paths=figures)
     clock.lap("report")
     log(f"time: {clock.summary()}")
     return evaluation, report

@@ -87,18 +87,54 @@ def held_out(config: ExperimentConfig, agent: Any) -> Evaluation:
     )
 
 
-def evaluate_run(out: Path | str, *, episodes: int | None = None) -> dict[str, Any]:
+@dataclasses.dataclass(frozen=True)
+class LoopEvaluation:
+    """What `evaluate_run` measures without the final agent: the expert and the loop's own final
+    policy on the held-out roads (`evaluate_loop`), so that it can run while the final agent trains."""
+
+    episodes: int
+    """The held-out roads driven (`eval.episodes`, or `evaluate_run`'s episodes)."""
+    expert: Evaluation
+    """The scripted expert's."""
+    loop: Evaluation | None
+    """The loop's final policy's, when a retrained final agent is the agent (else it is the agent)."""
+
+
+def _run_config(run: RunData, episodes: int | None) -> ExperimentConfig:
+    """The run's config, driving `episodes` held-out roads instead of `eval.episodes` where given."""
+    if episodes is None:
+        return run.config
+    try:  # EvalConfig checks the count
+        return dataclasses.replace(run.config, eval=dataclasses.replace(run.config.eval, episodes=episodes))
+    except ValueError as e:
+        raise UserError(f"--episodes: {e}") from None
+
+
+def evaluate_loop(out: Path | str, *, episodes: int | None = None) -> LoopEvaluation:
+    """The expert and (with `final.retrain`) the loop's own final policy of a run whose loop is done."""
+    run = load_run(Path(out))
+    config = _run_config(run, episodes)
+    expert = held_out(config, scripted_policy(config.demos.expert, config.sim))
+    loop = held_out(config, loop_agent(config, run.history, run.out)) if config.final.retrain else None
+    return LoopEvaluation(episodes=config.eval.episodes, expert=expert, loop=loop)
+
+
+def evaluate_run(
+    out: Path | str, *, episodes: int | None = None, loop: LoopEvaluation | None = None
+) -> dict[str, Any]:
     """Evaluate a finished run; writes evaluation.json, table1.md and table1.csv into it.
 
     episodes: drive that many held-out roads instead of the run's `eval.episodes` (the first ones
-    are the same roads)."""
+    are the same roads). loop: `evaluate_loop`'s result for the same roads, measured before (else
+    measured here)."""
     run = load_run(Path(out))
-    config, history = run.config, run.history
-    if episodes is not None:
-        try:  # EvalConfig checks the count
-            config = dataclasses.replace(config, eval=dataclasses.replace(config.eval, episodes=episodes))
-        except ValueError as e:
-            raise UserError(f"--episodes: {e}") from None
+    config, history = _run_config(run, episodes), run.history
+    if loop is None:
+        loop = evaluate_loop(out, episodes=episodes)
+    if loop.episodes != config.eval.episodes:
+        raise ValueError(
+            f"the loop was evaluated on {loop.episodes} roads, the run asks for {config.eval.episodes}"
+        )
     reward = own_reward(config, history, run.out)
     w_own = None if reward is None else np.asarray(reward[1], np.float64)
 
@@ -108,18 +144,18 @@ def evaluate_run(out: Path | str, *, episodes: int | None = None) -> dict[str, A
             record["value_under_own_reward"] = float((ev.mus @ w_own).mean())
         return record
 
-    expert_ev = held_out(config, scripted_policy(config.demos.expert, config.sim))
+    expert_ev = loop.expert
     expert = metrics(expert_ev)
     mu_e = expert_ev.mu
     evaluations = []  # (record, evaluation) of the loop's policy and the agent
-    loop: dict[str, Any] | None = None
-    if config.final.retrain:  # the loop's own final policy, beside the retrained agent
-        loop_ev = held_out(config, loop_agent(config, history, run.out))
-        loop = metrics(loop_ev)
+    loop_record: dict[str, Any] | None = None
+    if loop.loop is not None:  # the loop's own final policy, beside the retrained agent
+        loop_ev = loop.loop
+        loop_record = metrics(loop_ev)
         loop_gaps = gap_table(mu_e, loop_ev.mu, n_bins=config.sim.n_bins)
-        loop["max_table1_gap"] = float(table1_cells(loop_gaps).max())
-        loop["max_feature_gap"] = float(loop_gaps.max())
-        evaluations.append((loop, loop_ev))
+        loop_record["max_table1_gap"] = float(table1_cells(loop_gaps).max())
+        loop_record["max_feature_gap"] = float(loop_gaps.max())
+        evaluations.append((loop_record, loop_ev))
     agent_ev = held_out(config, final_agent(config, history, run.out))
     agent = metrics(agent_ev)
     evaluations.append((agent, agent_ev))
@@ -170,7 +206,7 @@ def evaluate_run(out: Path | str, *, episodes: int | None = None) -> dict[str, A
             if k in agent
         },
         "own_reward_iteration": None if reward is None else reward[0],
-        "loop_agent": loop,
+        "loop_agent": loop_record,
         "max_feature_gap": float(gaps.max()),
         "max_feature_gap_at": [int(v) for v in np.unravel_index(int(np.argmax(gaps)), gaps.shape)],
         "paper_max_table1_gap": float(paper.max()),

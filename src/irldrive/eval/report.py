@@ -279,14 +279,18 @@ def driving_table(
     )
 
 
-def write_report(out: Path) -> Path:
-    """Figures and report.md for an evaluated run; returns the report's path."""
+def write_report(out: Path, *, loop_figure_paths: dict[str, Path] | None = None) -> Path:
+    """Figures and report.md for an evaluated run; returns the report's path. loop_figure_paths:
+    `loop_figures`' result, drawn before (else drawn here)."""
     run = load_run(out)
     eval_path = run.out / EVALUATION_FILE
     if not eval_path.exists():
         raise UserError(f"{eval_path}: missing; run `irldrive evaluate {run.out}` first")
     ev = json.loads(eval_path.read_text())
-    figs = {**loop_figures(run), **final_agent_figures(run)}
+    figs = {
+        **(loop_figures(run) if loop_figure_paths is None else loop_figure_paths),
+        **final_agent_figures(run),
+    }
     config, history = run.config, run.history
     choice = final_choice(config, history)
     best = _final_iteration(run)
