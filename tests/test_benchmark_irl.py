@@ -5,8 +5,17 @@ adding seeds), refused inputs before any training, and the aggregation over seed
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import json
 import math
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -329,3 +338,84 @@ def test_the_first_demonstrations_do_not_depend_on_how_many_are_drawn() -> None:
         np.testing.assert_array_equal(a, b[:3])
     other = benchmark.demonstrations(q, params, episodes=3, seed=6)
     assert not np.array_equal(other.ego[:, 0], few.ego[:, 0])
+
+
+def _ray_worker_of(name: str) -> int | None:
+    """The pid of the Ray worker process running the task `name` (its title is ray::<name>), if any."""
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            title = cmdline.read_bytes().split(b"\0")[0].decode(errors="replace").strip()
+        except OSError:
+            continue
+        if title == f"ray::{name}":
+            return int(cmdline.parent.name)
+    return None
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("ray") is None, reason='needs the extra: pip install "irldrive[ray]"'
+)
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="finds the Ray worker to kill through /proc")
+def test_on_a_ray_cluster_a_killed_worker_changes_nothing(quick_run, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    # A local cluster of two worker CPUs; two runs of this module's end-to-end grid go to it, and the
+    # worker of the IRL run is killed mid-run: Ray reruns the task, which continues from the run's own
+    # files, and the rows are those of the run without Ray (the wall times aside).
+    root, argv = quick_run
+    if not (root / "out" / "results.json").exists():
+        pytest.skip("needs the end-to-end run of this module")
+    port = 6400 + os.getpid() % 500
+    ray_bin = Path(sys.executable).with_name("ray")
+    head = [str(ray_bin), "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port)]
+    head += ["--num-cpus", "2", "--include-dashboard", "false", "--disable-usage-stats"]
+    # Ray's token authentication: one token for the cluster and this process (the driver).
+    monkeypatch.setenv("RAY_AUTH_MODE", "token")
+    monkeypatch.setenv("RAY_AUTH_TOKEN", secrets.token_hex(16))
+    subprocess.run(head, check=True, capture_output=True, timeout=120)
+    killed: list[int] = []
+
+    def kill_one_worker() -> None:
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and not killed:
+            pid = _ray_worker_of("projection-d2-s0")
+            if pid is not None and (root / "ray" / "runs" / "projection-d2-s0" / "irl").exists():
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+            time.sleep(0.05)
+
+    killer = threading.Thread(target=kill_one_worker, daemon=True)
+    killer.start()
+    try:
+        out = root / "ray"
+        code = main([*argv[:-4], "--out", str(out), "--expert-cache", str(root / "experts"), "--ray",
+                     "--ray-address", f"127.0.0.1:{port}", "--no-progress", "--methods", "bc,projection",
+                     "--demos", "2"])  # fmt: skip
+    finally:
+        subprocess.run([str(ray_bin), "stop", "--force"], capture_output=True, timeout=120)
+    killer.join(timeout=1)
+    assert code == 0
+    assert killed, "the worker of projection-d2-s0 was never seen mid-run"
+    runs = json.loads((out / "results.json").read_text())["runs"]
+    assert [(r["method"], r["demos"]) for r in runs] == [("bc", 2), ("projection", 2)]
+    for run in runs:  # each run's result, as the run without Ray stored it
+        name = f"{run['method']}-d2-s0"
+        plain = json.loads((root / "out" / "runs" / name / "result.json").read_text())
+        assert {k: v for k, v in run.items() if k != "seconds"} == {
+            k: v for k, v in plain.items() if k != "seconds"
+        }
+    log = (out / "benchmark.log").read_text()
+    assert "ray: 3 runs on 2 CPUs" in log and "projection-d2-s0: " in log
+
+
+def test_ray_without_the_extra_is_one_line_before_any_training(tmp_path, capsys, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
+    monkeypatch.setattr(experts, "optimal_expert", _no_training)
+    for command in ("benchmark-irl", "benchmark-transfer"):
+        argv = [command, "--reward", "keep_right", "--quick", "--ray", "--out", str(tmp_path / "out")]
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert (
+            err.startswith("irldrive: error: --ray")
+            and "\n" not in err
+            and 'pip install "irldrive[ray]"' in err
+        )
+        assert not (tmp_path / "out").exists()

@@ -21,10 +21,22 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from irldrive.commands.common import add_config_arguments
+from irldrive.commands.common import add_config_arguments, add_ray_arguments
 from irldrive.errors import UserError
-from irldrive.groundtruth.benchmark import BC, METHODS, TRAFFIC, TRUE_REWARD, Benchmark, aggregate, plan
+from irldrive.groundtruth.benchmark import (
+    BC,
+    METHODS,
+    TRAFFIC,
+    TRUE_REWARD,
+    Benchmark,
+    RunKey,
+    aggregate,
+    plan,
+    run_one,
+    train_expert,
+)
 from irldrive.groundtruth.catalog import resolve_reward, shipped_rewards
+from irldrive.groundtruth.ray_grid import Task, import_ray, run_phases
 from irldrive.groundtruth.settings import QUICK_DEMOS, QUICK_SEEDS, load_config
 from irldrive.io import atomic_write_text
 from irldrive.irl.methods import get_method, method_names
@@ -79,6 +91,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     )
     p.add_argument("--quick", action="store_true", help="tiny budgets (for tests; the scores mean little)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_ray_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -89,6 +102,8 @@ def run(args: argparse.Namespace) -> int:
     seeds = parse_seeds(args.seeds or (str(QUICK_SEEDS) if args.quick else DEFAULT_SEEDS))
     config, bench = load_config(args.config, args.set, quick=args.quick)
     name, weights = resolve_reward(args.reward, config.sim)
+    if args.ray:
+        import_ray()  # a one-line error now, not after the expert
     bm = Benchmark(
         reward_name=name,
         weights=weights,
@@ -100,32 +115,11 @@ def run(args: argparse.Namespace) -> int:
     bm.start()
     err = Console(stderr=True)
     show = not args.no_progress
-    bm.expert(progress=show and not args.json, say=lambda m: err.print(m, highlight=False))
-
     keys = plan(methods, demos, seeds)
-    results = []
-    progress = Progress(
-        TextColumn("[bold]benchmark[/bold] {task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("runs"),
-        TimeElapsedColumn(),
-        TextColumn("left"),
-        TimeRemainingColumn(),
-        console=err,
-        disable=not show,
-    )
-    with progress:
-        task = progress.add_task("", total=len(keys))
-        for key in keys:
-            progress.update(task, description=key.name)
-
-            def say(message: str, label: str = key.name) -> None:
-                progress.update(task, description=f"{label}: {message[:60]}")
-
-            results.append(bm.run(key, max_demos=max(demos), say=say))
-            progress.advance(task)
-
+    if args.ray:
+        results = on_ray(bm, keys, max(demos), args.ray_address, console=err, show=show)
+    else:
+        results = in_this_process(bm, keys, max(demos), console=err, show=show, json_out=args.json)
     rows = aggregate(results, methods, demos)
     refs = bm.reference_summary()
     command = _command_line(args, methods, demos, seeds)
@@ -152,6 +146,47 @@ def run(args: argparse.Namespace) -> int:
         console.print(rich_table(rows, refs, reward=name, seeds=seeds))
         console.print(f"wrote {args.out / TABLE_FILE}, {RESULTS_FILE} and {FIGURE_FILE}", highlight=False)
     return 0
+
+
+def in_this_process(
+    bm: Benchmark, keys: list[RunKey], max_demos: int, *, console: Console, show: bool, json_out: bool
+) -> list[dict[str, Any]]:
+    """The expert, then every run, one after the other, with a progress bar."""
+    bm.expert(progress=show and not json_out, say=lambda m: console.print(m, highlight=False))
+    results = []
+    progress = Progress(
+        TextColumn("[bold]benchmark[/bold] {task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("runs"),
+        TimeElapsedColumn(),
+        TextColumn("left"),
+        TimeRemainingColumn(),
+        console=console,
+        disable=not show,
+    )
+    with progress:
+        task = progress.add_task("", total=len(keys))
+        for key in keys:
+            progress.update(task, description=key.name)
+
+            def say(message: str, label: str = key.name) -> None:
+                progress.update(task, description=f"{label}: {message[:60]}")
+
+            results.append(bm.run(key, max_demos=max_demos, say=say))
+            progress.advance(task)
+    return results
+
+
+def on_ray(
+    bm: Benchmark, keys: list[RunKey], max_demos: int, address: str | None, *, console: Console, show: bool
+) -> list[dict[str, Any]]:
+    """The expert, then every run, as Ray tasks (`irldrive.groundtruth.ray_grid`)."""
+    phases = [
+        ("expert", [Task("expert", train_expert, (bm.spec,))]),
+        ("runs", [Task(key.name, run_one, (bm.spec, key, max_demos)) for key in keys]),
+    ]
+    return list(run_phases(phases, address=address, log=bm.log, console=console, show=show)[1])
 
 
 def parse_methods(text: str) -> tuple[str, ...]:

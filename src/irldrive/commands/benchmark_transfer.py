@@ -22,10 +22,11 @@ from rich.progress import (
 from rich.table import Table
 
 from irldrive.commands.benchmark_irl import METHOD_LABELS, parse_methods, parse_seeds
-from irldrive.commands.common import add_config_arguments
+from irldrive.commands.common import add_config_arguments, add_ray_arguments
 from irldrive.errors import UserError
 from irldrive.groundtruth.benchmark import BC, METHODS, TRUE_REWARD
 from irldrive.groundtruth.catalog import resolve_reward, shipped_rewards
+from irldrive.groundtruth.ray_grid import Task, import_ray, run_phases
 from irldrive.groundtruth.settings import load_config
 from irldrive.groundtruth.transfer import (
     EPISODE_FILE,
@@ -34,8 +35,11 @@ from irldrive.groundtruth.transfer import (
     Cell,
     Transfer,
     aggregate,
+    learn_one,
     load_episode,
     plan,
+    run_cell,
+    train_world_expert,
 )
 from irldrive.io import atomic_write_text
 from irldrive.render.drawing import draw_cars, draw_paths, draw_road, new_figure, path_x_range, save_figure
@@ -101,6 +105,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     )
     p.add_argument("--quick", action="store_true", help="tiny budgets (for tests; the scores mean little)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_ray_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -129,40 +134,16 @@ def run(args: argparse.Namespace) -> int:
         out=args.out,
         expert_cache=args.expert_cache,
     )
+    if args.ray:
+        import_ray()  # a one-line error now, not after the experts
     tb.start()
     err = Console(stderr=True)
     show = not args.no_progress
-    say_err = lambda m: err.print(m, highlight=False)  # noqa: E731
-    # The experts first (each a long training of its own, with its own bar): the source world's, whose
-    # demonstrations every method learns from, then each test world's.
-    tb.source.expert(progress=show and not args.json, say=say_err)
-    for world in worlds:
-        tb.expert(world.name, progress=show and not args.json, say=say_err)
-
     cells = plan(methods, worlds, seeds, config)
-    results = []
-    progress = Progress(
-        TextColumn("[bold]transfer[/bold] {task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("cells"),
-        TimeElapsedColumn(),
-        TextColumn("left"),
-        TimeRemainingColumn(),
-        console=err,
-        disable=not show,
-    )
-    with progress:
-        task = progress.add_task("", total=len(cells))
-        for cell in cells:
-            label = f"{cell.world}/{cell.name}"
-            progress.update(task, description=label)
-
-            def say(message: str, label: str = label) -> None:
-                progress.update(task, description=f"{label}: {message[:60]}")
-
-            results.append(tb.run(cell, say=say))
-            progress.advance(task)
+    if args.ray:
+        results = on_ray(tb, cells, args.ray_address, console=err, show=show)
+    else:
+        results = in_this_process(tb, cells, console=err, show=show, json_out=args.json)
 
     world_list = [w.name for w in worlds]
     rows = aggregate(results, methods, world_list)
@@ -196,6 +177,64 @@ def run(args: argparse.Namespace) -> int:
             highlight=False,
         )
     return 0
+
+
+def in_this_process(
+    tb: Transfer, cells: list[Cell], *, console: Console, show: bool, json_out: bool
+) -> list[dict[str, Any]]:
+    """The experts (each a long training with its own bar: `paper`'s, whose demonstrations every
+    method learns from, then each test world's), then every cell, one after the other."""
+    say = lambda m: console.print(m, highlight=False)  # noqa: E731
+    tb.source.expert(progress=show and not json_out, say=say)
+    for world in tb.worlds:
+        tb.expert(world, progress=show and not json_out, say=say)
+    results = []
+    progress = Progress(
+        TextColumn("[bold]transfer[/bold] {task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("cells"),
+        TimeElapsedColumn(),
+        TextColumn("left"),
+        TimeRemainingColumn(),
+        console=console,
+        disable=not show,
+    )
+    with progress:
+        task = progress.add_task("", total=len(cells))
+        for cell in cells:
+            label = f"{cell.world}/{cell.name}"
+            progress.update(task, description=label)
+
+            def say_cell(message: str, label: str = label) -> None:
+                progress.update(task, description=f"{label}: {message[:60]}")
+
+            results.append(tb.run(cell, say=say_cell))
+            progress.advance(task)
+    return results
+
+
+def on_ray(
+    tb: Transfer, cells: list[Cell], address: str | None, *, console: Console, show: bool
+) -> list[dict[str, Any]]:
+    """The experts, then each IRL method's learning per seed that an unfinished cell needs, then
+    every cell, as Ray tasks (`irldrive.groundtruth.ray_grid`)."""
+    experts = [Task("expert-paper", train_world_expert, (tb.spec, None))]
+    experts += [Task(f"expert-{w}", train_world_expert, (tb.spec, w)) for w in tb.worlds]
+    learning = sorted(
+        {
+            (c.method, c.seed)
+            for c in cells
+            if c.method not in (BC, TRUE_REWARD) and tb.load_result(c) is None
+        },
+        key=lambda ms: (ms[1], METHODS.index(ms[0])),
+    )
+    phases = [
+        ("experts", experts),
+        ("learning", [Task(f"{m}-d{tb.demos}-s{s}", learn_one, (tb.spec, m, s)) for m, s in learning]),
+        ("cells", [Task(f"{c.world}-{c.name}", run_cell, (tb.spec, c)) for c in cells]),
+    ]
+    return list(run_phases(phases, address=address, log=tb.log, console=console, show=show)[2])
 
 
 def _command_line(

@@ -26,6 +26,21 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_ray_arguments(p: argparse.ArgumentParser) -> None:
+    """--ray and --ray-address, for the commands whose runs can go to a Ray cluster."""
+    p.add_argument(
+        "--ray",
+        action="store_true",
+        help='run every run as a Ray task, one CPU each (needs the extra: pip install "irldrive[ray]")',
+    )
+    p.add_argument(
+        "--ray-address",
+        default=None,
+        metavar="ADDRESS",
+        help="the Ray cluster for --ray (default: $RAY_ADDRESS, else a local instance on this machine)",
+    )
+
+
 def prepare_run_dir(
     out: Path, config_path: Path | None, overrides: list[str], *, resume: bool, command: str
 ) -> ExperimentConfig:

@@ -164,6 +164,16 @@ class Benchmark:
         self.reward_name, self.weights = reward_name, np.asarray(weights, np.float32)
         self.config, self.bench, self.out = config, bench, Path(out)
         self.expert_cache = Path(expert_cache)
+        self.spec: dict[str, Any] = {
+            "reward_name": reward_name,
+            "weights": self.weights,
+            "config": config,
+            "bench": bench,
+            "out": self.out.resolve(),
+            "expert_cache": self.expert_cache.resolve(),
+        }
+        """The arguments that make this benchmark again in another process (absolute paths: a Ray
+        worker starts in another directory)."""
         self.params = {"normal": config.sim, "harder": harder_traffic(config.sim)}
         self._expert: QNetwork | None = None
         self._references: dict[str, Reference] = {}
@@ -383,6 +393,16 @@ class Benchmark:
             "final_policy": {str(i): p for i, p in sorted(choice.items())},
         }
         return Learned(agent, float(sum(history.seconds)), reward, extra)
+
+
+def train_expert(spec: dict[str, Any]) -> None:
+    """A Ray task (`irldrive.groundtruth.ray_grid`): the benchmark's expert, trained and cached."""
+    Benchmark(**spec).expert()
+
+
+def run_one(spec: dict[str, Any], key: RunKey, max_demos: int) -> dict[str, Any]:
+    """A Ray task: one run of the benchmark (`Benchmark.run`), its messages to the log only."""
+    return Benchmark(**spec).run(key, max_demos=max_demos, say=lambda _message: None)
 
 
 def finite(value: Any) -> Any:

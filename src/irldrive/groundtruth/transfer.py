@@ -153,6 +153,13 @@ class Transfer:
         self.config, self.bench, self.out = config, bench, Path(out)
         self.worlds = {w.name: w for w in worlds}
         self.demos = demos
+        self.spec: dict[str, Any] = {
+            **{k: v for k, v in self.source.spec.items() if k != "reward_name"},
+            "reward_name": reward_name,
+            "worlds": tuple(worlds),
+            "demos": demos,
+        }
+        """The arguments that make this benchmark again in another process (absolute paths)."""
         self._experts: dict[str, QNetwork] = {}
         self._references: dict[str, Reference] = {}
         self._learned: dict[tuple[str, int], Learned] = {}
@@ -355,6 +362,27 @@ class Transfer:
         # The replay makes the checkpoint large; the finished network is all a later call needs.
         shutil.rmtree(rl_dir / CHECKPOINT_DIR, ignore_errors=True)
         return result.q_network, seconds
+
+
+def train_world_expert(spec: dict[str, Any], world: str | None) -> None:
+    """A Ray task (`irldrive.groundtruth.ray_grid`): the expert of `world` (None: of `paper`, whose
+    demonstrations every method learns from), trained and cached."""
+    tb = Transfer(**spec)
+    if world is None:
+        tb.source.expert()
+    else:
+        tb.expert(world)
+
+
+def learn_one(spec: dict[str, Any], method: str, seed: int) -> None:
+    """A Ray task: what `method` learns in `paper` from seed `seed` (its run folder, which every
+    world's cells of that seed read back)."""
+    Transfer(**spec).learned(method, seed, say=lambda _message: None)
+
+
+def run_cell(spec: dict[str, Any], cell: Cell) -> dict[str, Any]:
+    """A Ray task: one cell (`Transfer.run`), its messages to the log only."""
+    return Transfer(**spec).run(cell, say=lambda _message: None)
 
 
 def save_episode(path: Path, evaluation: Evaluation) -> None:
