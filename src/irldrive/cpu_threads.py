@@ -7,11 +7,20 @@ for it, and XLA sizes its thread pool by the process's affinity mask when it cre
 (jax-ml/jax#1539), so `limit_xla_threads` narrows the mask, creates the client, and restores the
 mask: Python, NumPy and the window keep every core. IRLDRIVE_CPU_THREADS = N or "all" overrides the
 default of 1.
+
+Which core: XLA's pool threads keep the narrowed mask for the process's life, so two irldrive
+processes that narrowed to the same core would share it (the final agent beside the IRL loop, a
+benchmark's Ray workers, test workers). Each process therefore claims cores no other irldrive
+process on the machine holds, by an exclusive `flock` on one file per core in the temporary folder,
+held until the process ends (a killed one releases them too); where too few are free it takes the
+first ones of its mask.
 """
 
 from __future__ import annotations
 
 import os
+import tempfile
+from pathlib import Path
 
 import jax
 
@@ -20,6 +29,8 @@ from irldrive.errors import UserError
 ENV_VAR = "IRLDRIVE_CPU_THREADS"
 
 _chosen: int | None = None
+_claims: list[int] = []
+"""File descriptors of the core locks this process holds (open while it lives)."""
 
 
 def requested_threads(default: int = 1) -> int | None:
@@ -35,7 +46,8 @@ def requested_threads(default: int = 1) -> int | None:
 
 
 def limit_xla_threads(threads: int | None, *, offset: int = 0) -> int:
-    """Create JAX's CPU client with `threads` cores (None: all), the `offset`-th ones of the mask on.
+    """Create JAX's CPU client with `threads` cores (None: all): cores of the mask that no other
+    irldrive process holds (`claim_cores`), searched from the `offset`-th on.
 
     Must run before the first JAX computation; later calls (and platforms without affinity masks)
     leave the client as it is. Returns the number of cores XLA was given.
@@ -48,7 +60,7 @@ def limit_xla_threads(threads: int | None, *, offset: int = 0) -> int:
         return _chosen
     mask = sorted(os.sched_getaffinity(0))
     n = len(mask) if threads is None else min(threads, len(mask))
-    keep = {mask[(offset + i) % len(mask)] for i in range(n)}
+    keep = set(mask) if n == len(mask) else set(claim_cores(n, mask[offset:] + mask[:offset]))
     os.sched_setaffinity(0, keep)
     try:
         jax.devices("cpu")  # creates the client: its thread pool is sized by the mask now
@@ -56,6 +68,33 @@ def limit_xla_threads(threads: int | None, *, offset: int = 0) -> int:
         os.sched_setaffinity(0, set(mask))
     _chosen = n
     return n
+
+
+def claim_cores(n: int, cores: list[int]) -> list[int]:
+    """n of `cores` (in that order of preference) that no other irldrive process on this machine has
+    claimed, now claimed by this one (a lock file per core in the temporary folder, held while the
+    process lives); where fewer are free, the first of `cores` make up the rest."""
+    try:
+        import fcntl
+    except ImportError:  # no flock (Windows): the first ones
+        return cores[:n]
+    folder = Path(tempfile.gettempdir())
+    got: list[int] = []
+    for core in cores:
+        if len(got) == n:
+            break
+        try:
+            fd = os.open(folder / f"irldrive-core-{core}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:  # held by another process
+            os.close(fd)
+            continue
+        _claims.append(fd)
+        got.append(core)
+    return got + [c for c in cores if c not in got][: n - len(got)]
 
 
 def xla_threads() -> int | None:

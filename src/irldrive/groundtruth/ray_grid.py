@@ -23,6 +23,7 @@ the call with every core of this machine. Ray is the optional extra `irldrive[ra
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
@@ -74,13 +75,17 @@ def connect(address: str | None) -> Any:
     target = address or os.environ.get("RAY_ADDRESS") or None
     env = {k: os.environ[k] for k in FORWARDED_ENV if os.environ.get(k)}
     try:
-        ray.init(
-            address=target,
-            include_dashboard=False,
-            log_to_driver=False,
-            configure_logging=False,
-            runtime_env={"env_vars": env} if env else None,
-        )
+        with warnings.catch_warnings():
+            # ray.init starts its processes by fork-and-exec, which JAX's fork hook warns of; exec
+            # replaces the child at once, so nothing of JAX's threads runs in it.
+            warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called", category=RuntimeWarning)
+            ray.init(
+                address=target,
+                include_dashboard=False,
+                log_to_driver=False,
+                configure_logging=False,
+                runtime_env={"env_vars": env} if env else None,
+            )
     except (ConnectionError, ValueError, RuntimeError) as e:
         raise UserError(
             f"--ray: cannot reach the Ray cluster at {target or 'a new local instance'}: {e}"
