@@ -11,17 +11,17 @@ from pathlib import Path
 from typing import Any
 
 from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 from rich.table import Table
 
-from irldrive.commands.common import add_config_arguments, add_ray_arguments
+from irldrive.commands.benchmark_common import (
+    add_grid_arguments,
+    add_reward_argument,
+    grid_progress,
+    markdown_grid,
+    num,
+    pct,
+    score_text,
+)
 from irldrive.errors import UserError
 from irldrive.groundtruth.benchmark import (
     BC,
@@ -35,7 +35,7 @@ from irldrive.groundtruth.benchmark import (
     run_one,
     train_expert,
 )
-from irldrive.groundtruth.catalog import resolve_reward, shipped_rewards
+from irldrive.groundtruth.catalog import resolve_reward
 from irldrive.groundtruth.ray_grid import Task, import_ray, run_phases
 from irldrive.groundtruth.settings import QUICK_DEMOS, QUICK_SEEDS, load_config
 from irldrive.io import atomic_write_text
@@ -68,30 +68,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
             "Resumable: finished runs in --out are skipped, the expert is cached."
         ),
     )
-    p.add_argument(
-        "--reward",
-        required=True,
-        help=f"a shipped reward ({', '.join(shipped_rewards())}) or a reward file (.toml or .npy of weights)",
-    )
+    add_reward_argument(p)
     p.add_argument(
         "--demos", default=None, help=f"numbers of demonstrations (default {DEFAULT_DEMOS}; --quick: 1,2)"
     )
     p.add_argument("--seeds", default=None, help=f"seeds per cell (default {DEFAULT_SEEDS}; --quick: 1)")
-    p.add_argument("--methods", default=",".join(METHODS), help=f"methods (default {','.join(METHODS)})")
-    add_config_arguments(p)
-    p.add_argument("--out", type=Path, default=Path("runs") / "benchmark", help="output folder")
-    p.add_argument(
-        "--expert-cache",
-        type=Path,
-        default=Path("runs") / "experts",
-        help="folder of the cached experts (default runs/experts)",
+    add_grid_arguments(
+        p, out=Path("runs") / "benchmark", json_help="print the table as JSON (one row per method and demos)"
     )
-    p.add_argument(
-        "--json", action="store_true", help="print the table as JSON (one row per method and demos)"
-    )
-    p.add_argument("--quick", action="store_true", help="tiny budgets (for tests; the scores mean little)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    add_ray_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -154,17 +138,7 @@ def in_this_process(
     """The expert, then every run, one after the other, with a progress bar."""
     bm.expert(progress=show and not json_out, say=lambda m: console.print(m, highlight=False))
     results = []
-    progress = Progress(
-        TextColumn("[bold]benchmark[/bold] {task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("runs"),
-        TimeElapsedColumn(),
-        TextColumn("left"),
-        TimeRemainingColumn(),
-        console=console,
-        disable=not show,
-    )
+    progress = grid_progress("benchmark", "runs", console=console, show=show)
     with progress:
         task = progress.add_task("", total=len(keys))
         for key in keys:
@@ -232,22 +206,6 @@ def _command_line(args: argparse.Namespace, methods: Sequence[str], demos: Seque
     return " ".join(parts)
 
 
-def _score_text(row: dict[str, Any], prefix: str) -> str:
-    value, ci = row[f"{prefix}score"], row[f"{prefix}score_ci95"]
-    if value is None:
-        return "-"
-    # The interval over seeds (Student's t) is symmetric: mean ± half-width says it in full.
-    return f"{value:.2f}" if ci is None else f"{value:.2f} ± {(ci[1] - ci[0]) / 2:.2f}"
-
-
-def _pct(value: float | None) -> str:
-    return "-" if value is None else f"{100 * value:.1f}%"
-
-
-def _num(value: float | None, digits: int = 3) -> str:
-    return "-" if value is None else f"{value:.{digits}f}"
-
-
 COLUMNS = (
     "method",
     "demos",
@@ -268,14 +226,14 @@ def _cells(row: dict[str, Any]) -> list[str]:
     return [
         METHOD_LABELS[row["method"]],
         "-" if row["method"] == TRUE_REWARD else str(row["demos"]),
-        _score_text(row, ""),
-        _pct(row["collision_rate"]),
-        _num(row["feature_gap"]),
-        _score_text(row, "harder_"),
-        _pct(row["harder_collision_rate"]),
-        _num(row["harder_feature_gap"]),
-        _num(row.get("epic")),
-        _num(row["seconds"], 1),
+        score_text(row, ""),
+        pct(row["collision_rate"]),
+        num(row["feature_gap"]),
+        score_text(row, "harder_"),
+        pct(row["harder_collision_rate"]),
+        num(row["harder_feature_gap"]),
+        num(row.get("epic")),
+        num(row["seconds"], 1),
     ]
 
 
@@ -285,8 +243,8 @@ def _reference_lines(refs: dict[str, dict[str, float]]) -> list[str]:
         r = refs[traffic]
         lines.append(
             f"{traffic} traffic: expert return {r['expert_return']:.2f} (collisions "
-            f"{_pct(r['expert_collision_rate'])}), random policy {r['random_return']:.2f} "
-            f"({_pct(r['random_collision_rate'])})"
+            f"{pct(r['expert_collision_rate'])}), random policy {r['random_return']:.2f} "
+            f"({pct(r['random_collision_rate'])})"
         )
     return lines
 
@@ -323,10 +281,8 @@ def markdown_table(
         "",
         f"`{command}`",
         "",
-        "| " + " | ".join(COLUMNS) + " |",
-        "|" + "|".join("---" if c == "method" else "---:" for c in COLUMNS) + "|",
+        *markdown_grid(COLUMNS, [_cells(row) for row in rows]),
     ]
-    lines += ["| " + " | ".join(_cells(row)) + " |" for row in rows]
     lines.append("")
     lines += [f"- {line}" for line in _reference_lines(refs)]
     return "\n".join(lines) + "\n"

@@ -11,21 +11,20 @@ from typing import Any
 
 import numpy as np
 from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 from rich.table import Table
 
+from irldrive.commands.benchmark_common import (
+    add_grid_arguments,
+    add_reward_argument,
+    grid_progress,
+    markdown_grid,
+    pct,
+    score_text,
+)
 from irldrive.commands.benchmark_irl import METHOD_LABELS, parse_methods, parse_seeds
-from irldrive.commands.common import add_config_arguments, add_ray_arguments
 from irldrive.errors import UserError
 from irldrive.groundtruth.benchmark import BC, METHODS, TRUE_REWARD
-from irldrive.groundtruth.catalog import resolve_reward, shipped_rewards
+from irldrive.groundtruth.catalog import resolve_reward
 from irldrive.groundtruth.ray_grid import Task, import_ray, run_phases
 from irldrive.groundtruth.settings import load_config
 from irldrive.groundtruth.transfer import (
@@ -72,11 +71,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
             "by reward and world."
         ),
     )
-    p.add_argument(
-        "--reward",
-        required=True,
-        help=f"a shipped reward ({', '.join(shipped_rewards())}) or a reward file (.toml or .npy of weights)",
-    )
+    add_reward_argument(p)
     p.add_argument(
         "--worlds",
         default=None,
@@ -91,21 +86,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         help=f"number of demonstrations (default {DEFAULT_DEMOS}; --quick: {QUICK_DEMOS})",
     )
     p.add_argument("--seeds", default=None, help=f"seeds (default {DEFAULT_SEEDS}; --quick: {QUICK_SEEDS})")
-    p.add_argument("--methods", default=",".join(METHODS), help=f"methods (default {','.join(METHODS)})")
-    add_config_arguments(p)
-    p.add_argument("--out", type=Path, default=Path("runs") / "transfer", help="output folder")
-    p.add_argument(
-        "--expert-cache",
-        type=Path,
-        default=Path("runs") / "experts",
-        help="folder of the cached experts (default runs/experts)",
+    add_grid_arguments(
+        p,
+        out=Path("runs") / "transfer",
+        json_help="print the rows as JSON (one per method, policy and world)",
     )
-    p.add_argument(
-        "--json", action="store_true", help="print the rows as JSON (one per method, policy and world)"
-    )
-    p.add_argument("--quick", action="store_true", help="tiny budgets (for tests; the scores mean little)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    add_ray_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -189,17 +174,7 @@ def in_this_process(
     for world in tb.worlds:
         tb.expert(world, progress=show and not json_out, say=say)
     results = []
-    progress = Progress(
-        TextColumn("[bold]transfer[/bold] {task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("cells"),
-        TimeElapsedColumn(),
-        TextColumn("left"),
-        TimeRemainingColumn(),
-        console=console,
-        disable=not show,
-    )
+    progress = grid_progress("transfer", "cells", console=console, show=show)
     with progress:
         task = progress.add_task("", total=len(cells))
         for cell in cells:
@@ -267,21 +242,6 @@ def row_label(method: str, policy: str) -> str:
     return f"{METHOD_LABELS[method]}, {'retrained' if policy == RETRAINED else 'loop policy'}"
 
 
-def _score_text(row: dict[str, Any]) -> str:
-    value, ci = row["score"], row["score_ci95"]
-    if value is None:
-        return "-"
-    return f"{value:.2f}" if ci is None else f"{value:.2f} ± {(ci[1] - ci[0]) / 2:.2f}"
-
-
-def _pct(value: float | None) -> str:
-    return "-" if value is None else f"{100 * value:.1f}%"
-
-
-def _num(value: float | None, digits: int = 3) -> str:
-    return "-" if value is None else f"{value:.{digits}f}"
-
-
 def _row_keys(rows: list[dict[str, Any]]) -> list[tuple[str, str]]:
     """The (method, policy) pairs of the rows, in the rows' order, each once."""
     keys: list[tuple[str, str]] = []
@@ -314,7 +274,7 @@ def _grid(rows: list[dict[str, Any]]) -> tuple[list[str], list[list[str]]]:
             if r is None:
                 cells.append("-")
                 continue
-            text = f"{_score_text(r)} ({_pct(r['collision_rate'])})"
+            text = f"{score_text(r)} ({pct(r['collision_rate'])})"
             if r["epic"] is not None:
                 text += f", EPIC {r['epic']:.2f}"
             cells.append(text)
@@ -327,8 +287,8 @@ def _reference_lines(refs: dict[str, dict[str, Any]]) -> list[str]:
     for r in refs.values():
         trained = "" if r["expert_seconds"] is None else f", trained in {r['expert_seconds'] / 60:.1f} min"
         lines.append(
-            f"{r['world']}: expert return {r['expert_return']:.2f} (collisions {_pct(r['expert_collision_rate'])}"
-            f"{trained}), random policy {r['random_return']:.2f} ({_pct(r['random_collision_rate'])})"
+            f"{r['world']}: expert return {r['expert_return']:.2f} (collisions {pct(r['expert_collision_rate'])}"
+            f"{trained}), random policy {r['random_return']:.2f} ({pct(r['random_collision_rate'])})"
         )
     return lines
 
@@ -366,10 +326,8 @@ def markdown_table(
         "",
         f"`{command}`",
         "",
-        "| " + " | ".join(header) + " |",
-        "|" + "|".join("---" if c == "policy" else "---:" for c in header) + "|",
+        *markdown_grid(header, lines),
     ]
-    text += ["| " + " | ".join(line) + " |" for line in lines]
     text.append("")
     text += [f"- {line}" for line in _reference_lines(refs)]
     return "\n".join(text) + "\n"

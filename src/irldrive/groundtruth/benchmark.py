@@ -193,16 +193,7 @@ class Benchmark:
 
     def check_out(self) -> None:
         """Refuse an --out that holds a benchmark with other settings (before any training)."""
-        path = self.out / SETTINGS_FILE
-        if path.exists():
-            try:
-                stored = json.loads(path.read_text())
-            except (OSError, ValueError) as e:
-                raise UserError(f"{path}: not readable ({e}); delete it or choose another --out") from None
-            if stored != self.settings():
-                raise UserError(
-                    f"{self.out} holds a benchmark with other settings ({path}); choose another --out"
-                )
+        check_settings(self.out / SETTINGS_FILE, self.settings(), what="a benchmark")
 
     def start(self) -> None:
         self.check_out()
@@ -233,28 +224,22 @@ class Benchmark:
             )
         return self._expert
 
-    def _evaluate(self, agent: Agent | Mixture, traffic: str) -> Evaluation:
+    def evaluate_on(self, agent: Agent | Mixture, params: SimParams) -> Evaluation:
+        """An agent on the held-out roads (eval.episodes of eval.seed) of simulator settings `params`."""
         cfg = self.config
-        return evaluate(
-            agent,
-            self.params[traffic],
-            episodes=cfg.eval.episodes,
-            seed=cfg.eval.seed,
-            gamma=cfg.dqn.gamma,
+        return evaluate(agent, params, episodes=cfg.eval.episodes, seed=cfg.eval.seed, gamma=cfg.dqn.gamma)
+
+    def reference_on(self, expert: QNetwork, params: SimParams) -> Reference:
+        """An expert for w* and the random policy on the held-out roads of `params` (`score.reference`)."""
+        cfg = self.config
+        return reference(
+            expert, self.weights, params, episodes=cfg.eval.episodes, seed=cfg.eval.seed, gamma=cfg.dqn.gamma
         )
 
     def reference(self, traffic: str) -> Reference:
         """The expert and the random policy on the held-out scenarios of a traffic setting."""
         if traffic not in self._references:
-            cfg = self.config
-            self._references[traffic] = reference(
-                self.expert(),
-                self.weights,
-                self.params[traffic],
-                episodes=cfg.eval.episodes,
-                seed=cfg.eval.seed,
-                gamma=cfg.dqn.gamma,
-            )
+            self._references[traffic] = self.reference_on(self.expert(), self.params[traffic])
         return self._references[traffic]
 
     def reference_summary(self) -> dict[str, dict[str, float]]:
@@ -285,13 +270,7 @@ class Benchmark:
 
     def load_result(self, key: RunKey) -> dict[str, Any] | None:
         """The stored result of a finished run, or None."""
-        path = self.run_dir(key) / RESULT_FILE
-        if not path.exists():
-            return None
-        try:
-            return dict(json.loads(path.read_text()))
-        except (OSError, ValueError) as e:
-            raise UserError(f"{path}: not readable ({e}); delete it to run it again") from None
+        return read_result(self.run_dir(key) / RESULT_FILE)
 
     def run(self, key: RunKey, *, max_demos: int, say: Callable[[str], None]) -> dict[str, Any]:
         """Learn, score and store one run (or read it back when it has finished before)."""
@@ -310,7 +289,7 @@ class Benchmark:
             **learned.extra,
         }
         for traffic in TRAFFIC:
-            evaluation = self._evaluate(learned.agent, traffic)
+            evaluation = self.evaluate_on(learned.agent, self.params[traffic])
             if traffic == "normal":
                 result["epic"] = self.epic(learned.reward, evaluation)
             sc = score(evaluation, self.reference(traffic))
@@ -393,6 +372,30 @@ class Benchmark:
             "final_policy": {str(i): p for i, p in sorted(choice.items())},
         }
         return Learned(agent, float(sum(history.seconds)), reward, extra)
+
+
+def read_result(path: Path) -> dict[str, Any] | None:
+    """A finished run's result.json (written last), or None where there is none; UserError if it
+    cannot be read."""
+    if not path.exists():
+        return None
+    try:
+        return dict(json.loads(path.read_text()))
+    except (OSError, ValueError) as e:
+        raise UserError(f"{path}: not readable ({e}); delete it to run it again") from None
+
+
+def check_settings(path: Path, settings: dict[str, Any], *, what: str) -> None:
+    """UserError (before any training) if `path` holds settings other than `settings`, naming `what`
+    the folder holds ("a benchmark"); nothing if it does not exist yet."""
+    if not path.exists():
+        return
+    try:
+        stored = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise UserError(f"{path}: not readable ({e}); delete it or choose another --out") from None
+    if stored != settings:
+        raise UserError(f"{path.parent} holds {what} with other settings ({path}); choose another --out")
 
 
 def train_expert(spec: dict[str, Any]) -> None:

@@ -46,15 +46,24 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from irldrive.errors import UserError
 from irldrive.eval.epic import coverage_states, linear_epic
-from irldrive.eval.evaluation import Evaluation, evaluate
+from irldrive.eval.evaluation import Evaluation
 from irldrive.eval.rollouts import Agent, Mixture
 from irldrive.experiment import ExperimentConfig
 from irldrive.groundtruth import experts
-from irldrive.groundtruth.benchmark import BC, TRUE_REWARD, Benchmark, Learned, RunKey, finite, mean_or_none
+from irldrive.groundtruth.benchmark import (
+    BC,
+    TRUE_REWARD,
+    Benchmark,
+    Learned,
+    RunKey,
+    check_settings,
+    finite,
+    mean_or_none,
+    read_result,
+)
 from irldrive.groundtruth.experts import expert_dir
-from irldrive.groundtruth.score import Reference, mean_ci95, reference, score
+from irldrive.groundtruth.score import Reference, mean_ci95, score
 from irldrive.groundtruth.settings import BenchmarkConfig
 from irldrive.io import atomic_write_text
 from irldrive.irl.core import unit_reward
@@ -178,15 +187,7 @@ class Transfer:
         one would reuse, of other settings; else record these."""
         self.source.check_out()
         path = self.out / SETTINGS_FILE
-        if path.exists():
-            try:
-                stored = json.loads(path.read_text())
-            except (OSError, ValueError) as e:
-                raise UserError(f"{path}: not readable ({e}); delete it or choose another --out") from None
-            if stored != self.settings():
-                raise UserError(
-                    f"{self.out} holds a transfer benchmark with other settings ({path}); choose another --out"
-                )
+        check_settings(path, self.settings(), what="a transfer benchmark")
         self.source.start()
         atomic_write_text(path, json.dumps(self.settings(), indent=1) + "\n")
 
@@ -229,28 +230,10 @@ class Transfer:
         except (OSError, ValueError, KeyError):
             return None
 
-    def _evaluate(self, agent: Agent | Mixture, world: str) -> Evaluation:
-        cfg = self.config
-        return evaluate(
-            agent,
-            self.worlds[world].params,
-            episodes=cfg.eval.episodes,
-            seed=cfg.eval.seed,
-            gamma=cfg.dqn.gamma,
-        )
-
     def reference(self, world: str) -> Reference:
         """The world's expert and the random policy on the world's held-out roads."""
         if world not in self._references:
-            cfg = self.config
-            self._references[world] = reference(
-                self.expert(world),
-                self.weights,
-                self.worlds[world].params,
-                episodes=cfg.eval.episodes,
-                seed=cfg.eval.seed,
-                gamma=cfg.dqn.gamma,
-            )
+            self._references[world] = self.source.reference_on(self.expert(world), self.worlds[world].params)
         return self._references[world]
 
     def reference_summary(self) -> dict[str, dict[str, Any]]:
@@ -283,13 +266,7 @@ class Transfer:
 
     def load_result(self, cell: Cell) -> dict[str, Any] | None:
         """The stored result of a finished cell, or None."""
-        path = self.cell_dir(cell) / RESULT_FILE
-        if not path.exists():
-            return None
-        try:
-            return dict(json.loads(path.read_text()))
-        except (OSError, ValueError) as e:
-            raise UserError(f"{path}: not readable ({e}); delete it to run it again") from None
+        return read_result(self.cell_dir(cell) / RESULT_FILE)
 
     def run(self, cell: Cell, *, say: Callable[[str], None]) -> dict[str, Any]:
         """Learn (or read back), retrain where the cell asks, score and store one cell."""
@@ -313,7 +290,7 @@ class Transfer:
                 agent, retrain_seconds = self._retrain(cell, reward, say)
                 seconds += retrain_seconds
                 extra["retrain_seconds"] = retrain_seconds
-        evaluation = self._evaluate(agent, cell.world)
+        evaluation = self.source.evaluate_on(agent, self.worlds[cell.world].params)
         sc = score(evaluation, ref)
         epic = None
         if reward is not None:
