@@ -28,6 +28,7 @@ from irldrive.groundtruth.catalog import resolve_reward
 from irldrive.groundtruth.ray_grid import Task, import_ray, run_phases
 from irldrive.groundtruth.settings import load_config
 from irldrive.groundtruth.transfer import (
+    AS_LEARNED,
     EPISODE_FILE,
     LOOP,
     RETRAINED,
@@ -393,7 +394,7 @@ def paths_figure(
         labels = ["expert (retrained here)"]
         crashes = [bool(np.asarray(batch.collision)[0])]
         for method in methods:
-            policy = RETRAINED if method != BC else "as_learned"
+            policy = RETRAINED if method != BC else AS_LEARNED
             file = tb.cell_dir(Cell(method, policy, world.name, 0)) / EPISODE_FILE
             if method == TRUE_REWARD or not file.exists():
                 continue

@@ -162,12 +162,7 @@ class Transfer:
         self.config, self.bench, self.out = config, bench, Path(out)
         self.worlds = {w.name: w for w in worlds}
         self.demos = demos
-        self.spec: dict[str, Any] = {
-            **{k: v for k, v in self.source.spec.items() if k != "reward_name"},
-            "reward_name": reward_name,
-            "worlds": tuple(worlds),
-            "demos": demos,
-        }
+        self.spec: dict[str, Any] = {**self.source.spec, "worlds": tuple(worlds), "demos": demos}
         """The arguments that make this benchmark again in another process (absolute paths)."""
         self._experts: dict[str, QNetwork] = {}
         self._references: dict[str, Reference] = {}
