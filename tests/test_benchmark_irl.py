@@ -31,6 +31,8 @@ from irldrive.groundtruth.settings import BCSettings, load_config
 from irldrive.groundtruth.transfer import AS_LEARNED, LOOP, RETRAINED
 from irldrive.irl import dqn_step
 from irldrive.irl.methods import method_names
+from irldrive.reward_net import RewardNet
+from irldrive.rewards import load_reward
 from irldrive.rl.network import init_q_network
 from irldrive.sim.params import SimParams
 
@@ -56,7 +58,7 @@ def _no_training(*args, **kwargs):  # type: ignore[no-untyped-def]
 
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):  # type: ignore[no-untyped-def]
-    """One --quick benchmark (4 methods x demos 1,2 and the true-reward reference, 1 seed), with the
+    """One --quick benchmark (5 methods x demos 1,2 and the true-reward reference, 1 seed), with the
     progress bar on."""
     root = tmp_path_factory.mktemp("bench")
     argv = ["benchmark-irl", "--reward", "keep_right", "--quick", "--json"]
@@ -70,7 +72,7 @@ def test_quick_benchmark_end_to_end(quick_run, capsys, monkeypatch) -> None:  # 
     assert main(argv) == 0
     rows = json.loads(capsys.readouterr().out)  # stdout holds the JSON only, the progress is on stderr
     assert [(r["method"], r["demos"]) for r in rows] == [
-        (m, n) for m in ("bc", "projection", "max_margin", "mwal") for n in (1, 2)
+        (m, n) for m in ("bc", "projection", "max_margin", "mwal", "adversarial") for n in (1, 2)
     ] + [("true_reward", 0)]
     for row in rows:
         assert set(row) >= KEYS | HARDER_KEYS
@@ -81,13 +83,13 @@ def test_quick_benchmark_end_to_end(quick_run, capsys, monkeypatch) -> None:  # 
             assert row[f"{prefix}feature_gap"] >= 0.0
         assert row["seconds"] > 0.0
         # EPIC of the learned reward from w*: none for BC, MWAL's mixture and the reference
-        if row["method"] in ("projection", "max_margin"):
+        if row["method"] in ("projection", "max_margin", "adversarial"):
             assert 0.0 <= row["epic"] <= 1.0
         else:
             assert row["epic"] is None
 
     results = json.loads((out / "results.json").read_text())
-    assert results["rows"] == rows and len(results["runs"]) == 9
+    assert results["rows"] == rows and len(results["runs"]) == 11
     # the reference trains on w* for the IRL loop's RL budget: 2 iterations x 50 x 8 roads (--quick)
     true = next(r for r in results["runs"] if r["method"] == "true_reward")
     assert true["demos"] == 0 and true["env_steps"] == 2 * 50 * 8
@@ -143,6 +145,29 @@ def test_other_settings_in_the_same_out_are_refused(quick_run, capsys, monkeypat
     assert "other settings" in err and len(err.strip().splitlines()) == 1
 
 
+def test_train_on_the_reward_network_of_an_adversarial_run(quick_run, capsys) -> None:  # type: ignore[no-untyped-def]
+    """`irldrive train --reward-net RUN` trains a fresh DQN on the reward network the adversarial
+    method learned, saved in the run folder bit for bit."""
+    root, _ = quick_run
+    loop = root / "out" / "runs" / "adversarial-d2-s0" / "irl"
+    if not loop.exists():
+        pytest.skip("needs the end-to-end run of this module")
+    out = root / "on_the_reward_net"
+    argv = ["train", "--reward-net", str(loop), "--steps", "400", "--out", str(out), "--eval-episodes", "0"]
+    small = ["dqn.hidden=[32, 32]", "dqn.n_envs=8", "dqn.learning_starts=200", "dqn.buffer_size=4096"]
+    small += ["dqn.batch_size=32", "dqn.chunk_steps=400"]
+    argv += [*(a for s in small for a in ("--set", s)), "--no-progress"]
+    assert main(argv) == 0
+    learned = sorted((loop / "iterations").glob("*/reward_net.npz"))[-1]
+    a, b = (load_reward(f, SimParams()) for f in (learned, out / "reward_net.npz"))
+    assert isinstance(a, RewardNet) and isinstance(b, RewardNet)
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert learned.as_posix() in (out / "config.toml").read_text() and (out / "q_network.npz").exists()
+    assert main(["train", "--reward-net", str(root), "--out", str(root / "x")]) == 2
+    assert "--reward-net" in capsys.readouterr().err
+
+
 def test_quick_transfer_end_to_end_on_the_learning_of_benchmark_irl(quick_run, capsys, monkeypatch) -> None:  # type: ignore[no-untyped-def]
     # In benchmark-irl's --out, the transfer benchmark reuses its paper expert and its learning runs
     # at 2 demonstrations (when the module's end-to-end test ran first; else it learns them itself).
@@ -175,7 +200,7 @@ def test_quick_transfer_end_to_end_on_the_learning_of_benchmark_irl(quick_run, c
         assert math.isfinite(row["score"]) and row["score_ci95"] is None
         assert 0.0 <= row["collision_rate"] <= 1.0 and row["seconds"] >= 0.0
         assert row["demos"] == (0 if row["method"] == "true_reward" else 2)
-        if row["method"] in ("projection", "max_margin"):
+        if row["method"] in ("projection", "max_margin", "adversarial"):
             assert 0.0 <= row["epic"] <= 1.0
         else:
             assert row["epic"] is None

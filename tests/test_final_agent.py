@@ -14,6 +14,7 @@ from irldrive.errors import UserError
 from irldrive.experiment import load_experiment
 from irldrive.irl import final_agent, loop
 from irldrive.irl.core import unit_reward
+from irldrive.rewards import LinearReward
 from irldrive.rl.checkpoint import save_q_network
 from irldrive.rl.dqn import init_train_state
 from irldrive.runfiles import final_dir, irl_dir
@@ -87,9 +88,9 @@ def test_the_final_agent_trains_on_the_final_policys_iteration(
     history.mus[2] = history.mu_expert.copy()  # iteration 2 is the closest, 3 the last
     history.mus[3] = np.full(D, 0.5)
     assert final_agent.final_iteration(config, history) == expected
-    i, w = final_agent.own_reward(config, history, tmp_path) or (0, None)
-    assert i == expected
-    np.testing.assert_array_equal(w, np.load(final_agent.final_weights_file(tmp_path, expected)))
+    i, reward = final_agent.own_reward(config, history, tmp_path) or (0, None)
+    assert i == expected and isinstance(reward, LinearReward)
+    np.testing.assert_array_equal(reward.weights, np.load(final_agent.final_weights_file(tmp_path, expected)))
 
 
 def test_the_agent_is_the_loops_policy_without_retraining_and_missing_until_trained(tmp_path: Path) -> None:

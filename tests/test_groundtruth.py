@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -19,6 +20,7 @@ from irldrive.experts.scripted import ScriptedStyle, scripted_policy
 from irldrive.groundtruth import experts
 from irldrive.groundtruth.catalog import resolve_reward, shipped_rewards
 from irldrive.groundtruth.score import Reference, mean_ci95, reference, score
+from irldrive.rewards import LinearReward
 from irldrive.sim.core import observe
 from irldrive.sim.dense_traffic import harder_traffic
 from irldrive.sim.params import SimParams
@@ -28,6 +30,13 @@ from irldrive.sim.sensors import features_from_bins
 from tests.small_configs import TINY_DQN
 
 PARAMS = SimParams()
+
+
+def weights_of(spec: str | Path, params: SimParams) -> np.ndarray:
+    """The weights of a linear reward given by name or file."""
+    reward = resolve_reward(spec, params)[1]
+    assert isinstance(reward, LinearReward)
+    return np.asarray(reward.weights)
 
 
 # Shipped rewards.
@@ -43,10 +52,11 @@ def test_at_least_three_rewards_ship_and_resolve_by_name_and_path(tmp_path) -> N
     shipped = shipped_rewards()
     assert {"keep_right", "keep_centre", "largest_gap"} <= set(shipped)
     for name, path in shipped.items():
-        got_name, w = resolve_reward(name, PARAMS)
+        got_name, reward = resolve_reward(name, PARAMS)
+        w = np.asarray(reward.weights)
         assert got_name == name and w.shape == (PARAMS.n_features,) and np.any(w)
         assert path.read_text().startswith("#")  # documented
-        np.testing.assert_array_equal(resolve_reward(path, PARAMS)[1], w)
+        np.testing.assert_array_equal(weights_of(path, PARAMS), w)
     np.save(tmp_path / "mine.npy", np.linspace(-1, 1, PARAMS.n_features))
     assert resolve_reward(tmp_path / "mine.npy", PARAMS)[0] == "mine"
 
@@ -70,7 +80,7 @@ def test_every_reward_makes_a_collision_bad(name: str) -> None:
     """Every state without a danger bin earns a positive reward (so a crash forfeits the rest of the
     episode), and a sensor reading a danger bin always earns less than the same sensor reading any
     other bin."""
-    w = resolve_reward(name, PARAMS)[1].reshape(PARAMS.n_sensors, PARAMS.n_bins).astype(np.float64)
+    w = weights_of(name, PARAMS).reshape(PARAMS.n_sensors, PARAMS.n_bins).astype(np.float64)
     safe_min = 0.0
     for k in range(PARAMS.n_sensors):
         danger = list(DANGER.get(k, ()))
@@ -82,7 +92,7 @@ def test_every_reward_makes_a_collision_bad(name: str) -> None:
 
 
 def test_rewards_prefer_different_lanes() -> None:
-    rewards = {name: resolve_reward(name, PARAMS)[1] for name in shipped_rewards()}
+    rewards = {name: weights_of(name, PARAMS) for name in shipped_rewards()}
     right, centre, left = 2.0, 6.0, 10.0
     kr, kc, lg = rewards["keep_right"], rewards["keep_centre"], rewards["largest_gap"]
     assert _reward_at(kr, right) > _reward_at(kr, centre) == pytest.approx(_reward_at(kr, left))
@@ -116,7 +126,7 @@ ONE = np.ones(1)
 
 
 def test_score_of_known_returns() -> None:
-    ref = Reference(weights=ONE, expert=_toy([10.0, 10.0, 10.0]), random=_toy([0.0, 0.0, 0.0]))
+    ref = Reference(reward=ONE, expert=_toy([10.0, 10.0, 10.0]), random=_toy([0.0, 0.0, 0.0]))
     s = score(_toy([5.0, 5.0, 5.0], collisions=[0.0, 1.0, 0.0]), ref)
     assert s.score == pytest.approx(0.5)
     assert s.ci95 == pytest.approx((0.5, 0.5))
@@ -131,7 +141,7 @@ def test_score_of_a_feature_expectation_exactly_in_between() -> None:
     w, gamma = rng.uniform(0.1, 1.0, size=4), 0.9
     mu_e, mu_r = rng.uniform(0.5, 1.0, size=(20, 4)), rng.uniform(0.0, 0.3, size=(20, 4))
     ev = lambda mu: _toy(mu, gamma=gamma)  # noqa: E731
-    ref = Reference(weights=w, expert=ev(mu_e), random=ev(mu_r))
+    ref = Reference(reward=w, expert=ev(mu_e), random=ev(mu_r))
     s = score(ev((mu_e + mu_r) / 2), ref)
     assert s.score == pytest.approx(0.5)
     lo, hi = s.ci95
@@ -142,7 +152,7 @@ def test_score_of_a_feature_expectation_exactly_in_between() -> None:
 def test_score_interval_covers_noise_and_requires_the_same_scenarios() -> None:
     rng = np.random.default_rng(2)
     ref = Reference(
-        weights=ONE, expert=_toy(list(10 + rng.normal(size=200))), random=_toy(list(rng.normal(size=200)))
+        reward=ONE, expert=_toy(list(10 + rng.normal(size=200))), random=_toy(list(rng.normal(size=200)))
     )
     s = score(_toy(list(5 + rng.normal(size=200))), ref)
     lo, hi = s.ci95
@@ -150,7 +160,7 @@ def test_score_interval_covers_noise_and_requires_the_same_scenarios() -> None:
     with pytest.raises(ValueError, match="same scenarios"):
         score(_toy([1.0]), ref)
     with pytest.raises(ValueError, match="beat"):
-        score(_toy([1.0, 2.0]), Reference(weights=ONE, expert=_toy([0.0, 0.0]), random=_toy([1.0, 1.0])))
+        score(_toy([1.0, 2.0]), Reference(reward=ONE, expert=_toy([0.0, 0.0]), random=_toy([1.0, 1.0])))
 
 
 def test_mean_ci95_over_seeds() -> None:
@@ -193,7 +203,7 @@ TWO_SEEDS = experts.ExpertSelection(seeds=2, validation_episodes=4)
 
 
 def test_expert_is_the_best_of_its_seeds_cached_and_resumed(tmp_path, monkeypatch) -> None:
-    w = resolve_reward("keep_right", PARAMS)[1]
+    w = weights_of("keep_right", PARAMS)
     q = experts.optimal_expert(w, PARAMS, TINY, tmp_path, selection=TWO_SEEDS)
     folder = experts.expert_dir(tmp_path, w, PARAMS, TINY, TWO_SEEDS)
     summary = json.loads((folder / "expert.json").read_text())
@@ -219,7 +229,7 @@ def test_expert_is_the_best_of_its_seeds_cached_and_resumed(tmp_path, monkeypatc
     experts.optimal_expert(w, PARAMS, TINY, tmp_path, selection=TWO_SEEDS)
     assert json.loads((folder / "expert.json").read_text())["validation_returns"] == returns
 
-    other = resolve_reward("keep_centre", PARAMS)[1]
+    other = weights_of("keep_centre", PARAMS)
     assert experts.expert_key(other, PARAMS, TINY) != experts.expert_key(w, PARAMS, TINY)
     reseeded = dataclasses.replace(TINY, seed=1)
     assert experts.expert_key(w, PARAMS, reseeded) != experts.expert_key(w, PARAMS, TINY)

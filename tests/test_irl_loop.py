@@ -21,6 +21,7 @@ from irldrive.irl import core, loop
 from irldrive.irl.demos import demonstrations_mu
 from irldrive.irl.methods import REGISTRY, IRLProblem, get_method, method_names
 from irldrive.irl.methods.projection import projection_update
+from irldrive.rewards import LinearReward
 from irldrive.rl.config import DQNConfig
 from tests.small_configs import TINY_DQN
 
@@ -37,8 +38,8 @@ class ScriptedRL:
     def __init__(self) -> None:
         self.calls: list[tuple[int, np.ndarray]] = []
 
-    def __call__(self, i: int, w: np.ndarray) -> np.ndarray:
-        self.calls.append((i, w))
+    def __call__(self, i: int, reward: LinearReward) -> np.ndarray:
+        self.calls.append((i, np.asarray(reward.weights)))
         f = min(1.0, i / 4)
         return f * MU_E + (1 - f) * 0.5 * np.eye(D)[10 + i]
 
@@ -94,8 +95,8 @@ def test_the_hull_methods_converge_with_a_best_responding_rl_step(name: str, eps
     policies = [rng.dirichlet(np.ones(6)) for _ in range(5)]
     mu_e = 0.3 * policies[0] + 0.5 * policies[2] + 0.2 * policies[4]
 
-    def best_response(i: int, w: np.ndarray) -> np.ndarray:
-        return policies[int(np.argmax([w @ mu for mu in policies]))]
+    def best_response(i: int, reward: LinearReward) -> np.ndarray:
+        return policies[int(np.argmax([np.asarray(reward.weights) @ mu for mu in policies]))]
 
     method = get_method(name)
     h = core.apprenticeship_learning(
@@ -144,8 +145,9 @@ def test_on_iteration_sees_each_iteration_and_the_history_round_trips(tmp_path: 
         core.IRLHistory.load(tmp_path / "bad.npz")
 
 
-@pytest.mark.parametrize("name", method_names())
-def test_every_registered_method_runs_in_the_core(name: str) -> None:
+@pytest.mark.parametrize("name", [n for n in method_names() if not get_method(n).uses_states])
+def test_every_registered_linear_method_runs_in_the_core(name: str) -> None:
+    """(The adversarial method learns from states: tests/test_adversarial.py runs it in the core.)"""
     method = get_method(name, IRLProblem(iterations=3))
     assert method.name == name and method.label
     result = _learn(ScriptedRL(), method=name)
@@ -156,11 +158,11 @@ def test_every_registered_method_runs_in_the_core(name: str) -> None:
     assert method.has_single_reward("last") == (len(choice) == 1)
 
 
-def test_the_registry_knows_the_three_methods_and_names_them_on_a_typo() -> None:
-    assert method_names() == ("projection", "max_margin", "mwal") == tuple(REGISTRY)
+def test_the_registry_knows_the_four_methods_and_names_them_on_a_typo() -> None:
+    assert method_names() == ("projection", "max_margin", "mwal", "adversarial") == tuple(REGISTRY)
     with pytest.raises(UserError) as err:
         get_method("foo")
-    assert str(err.value) == "unknown IRL method 'foo' (known: max_margin, mwal, projection)"
+    assert str(err.value) == "unknown IRL method 'foo' (known: adversarial, max_margin, mwal, projection)"
 
 
 def test_the_final_policy_needs_a_trained_policy() -> None:
@@ -176,7 +178,7 @@ def test_the_readme_example_of_the_core_recovers_the_experts_mixture() -> None:
     result = core.apprenticeship_learning(
         policies[:3].mean(axis=0),  # mu_E: an expert mixing the first three
         method=method,
-        rl_step=lambda i, w: policies[np.argmax(policies @ w)],  # the best response to r = w·phi
+        rl_step=lambda i, r: policies[np.argmax(policies @ r.weights)],  # the best response to r = w·phi
         estimate_mu=lambda policy, i: (policy, np.zeros(8), 0.0),
         initial_policy=policies[4],
         iterations=10,

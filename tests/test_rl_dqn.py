@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from irldrive.config import from_dict
 from irldrive.errors import UserError
-from irldrive.rewards import linear_reward
+from irldrive.rewards import LinearReward, linear_reward
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.dqn import act, epsilon_at, loss_fn, n_step_target, optimizer, update, update_target
 from irldrive.rl.network import init_q_network, network_flops
@@ -65,7 +65,7 @@ def _backward(layers, x, d_q):
 
 
 def _np_reward(w, bins):
-    return np.asarray(w, np.float64)[np.arange(13) * 16 + np.asarray(bins)].sum(axis=-1)
+    return np.asarray(w.weights, np.float64)[np.arange(13) * 16 + np.asarray(bins)].sum(axis=-1)
 
 
 def _np_target(batch, w, online, target, gamma, double):
@@ -98,7 +98,7 @@ def _random_batch(seed, rows, n):
     )
 
 
-W = jax.random.normal(jax.random.key(7), (208,)) * 0.3
+W = LinearReward(weights=jax.random.normal(jax.random.key(7), (208,)) * 0.3, n_bins=16)
 
 
 @pytest.mark.parametrize("max_grad_norm", [1e3, 0.05])  # never clips / always clips
@@ -255,8 +255,9 @@ def test_epsilon_falls_linearly_over_the_exploration_fraction():
 
 def test_reward_is_w_dot_phi_of_the_bins():
     bins = jax.random.randint(jax.random.key(0), (5, 13), 0, 16)
-    expected = features_from_bins(bins, 16) @ W
-    np.testing.assert_allclose(linear_reward(W, bins, 16), expected, rtol=1e-5, atol=1e-6)
+    expected = features_from_bins(bins, 16) @ W.weights
+    np.testing.assert_allclose(linear_reward(W.weights, bins, 16), expected, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(W(bins), expected, rtol=1e-5, atol=1e-6)
 
 
 def test_network_shape_and_flops_match_the_paper():

@@ -13,7 +13,7 @@ import pytest
 from irldrive.errors import UserError
 from irldrive.eval.evaluation import evaluate
 from irldrive.eval.rollouts import greedy_policy_from_run
-from irldrive.rewards import handmade_weights
+from irldrive.rewards import as_reward, handmade_weights
 from irldrive.rl import dqn
 from irldrive.rl.checkpoint import load_checkpoint, load_q_network, load_session, save_checkpoint
 from irldrive.rl.monitor import read_metrics
@@ -109,7 +109,7 @@ def test_killed_and_resumed_run_equals_the_uninterrupted_run(tmp_path):
 
 def test_resume_refuses_other_weights_or_config(tmp_path):
     train(dataclasses.replace(SMALL, total_steps=400), W, PARAMS, out_dir=tmp_path)
-    with pytest.raises(UserError, match="other reward weights"):
+    with pytest.raises(UserError, match="another reward than the run"):
         train(dataclasses.replace(SMALL, total_steps=400), -W, PARAMS, out_dir=tmp_path, resume=True)
     with pytest.raises(UserError, match="gamma"):
         train(
@@ -257,7 +257,9 @@ def test_the_session_result_is_the_validation_best_chunk_network():
     assert np.asarray(result.selection.best_score) == pytest.approx(score, rel=1e-6)
     # the validation roads are those of the training traffic (dense by default)
     roads = cfg.training_params(PARAMS)
-    again = greedy_validation(result.q_network, W, roads, episodes=20, seed=cfg.validation_seed)
+    again = greedy_validation(
+        result.q_network, as_reward(W, roads, source="w"), roads, episodes=20, seed=cfg.validation_seed
+    )
     assert (again.collision_free, again.mean_return) == pytest.approx(score, rel=1e-6)
     if (chunk, name) != (3, "online"):
         assert not np.array_equal(

@@ -1,5 +1,12 @@
-"""Linear rewards r = w·phi over the 208 binary features: their value, the hand-made default and
-reward files.
+"""Rewards of a state, r(s') from its sensor bins: the interface every learner and benchmark takes
+(`StateReward`), linear rewards w·phi over the 208 binary features (`LinearReward`), the hand-made
+default and reward files.
+
+Any reward is an equinox module with array leaves only (`StateReward`), so it is an *argument* of
+the compiled DQN chunk: one compilation serves every reward of one kind (every linear w, every
+reward network of one shape). A weight array given where a reward is expected is the linear reward
+w·phi (`as_reward`). A learned reward network (`irldrive.reward_net`) and the nonlinear ground
+truths (`irldrive.groundtruth.nonlinear`) are other kinds.
 
 A reward file is either a `.npy` of n_features weights, or a TOML file naming weights per sensor and
 bin (sensors and bins not named weigh 0):
@@ -13,10 +20,13 @@ bin (sensors and bins not named weigh 0):
 
 from __future__ import annotations
 
+import abc
+import hashlib
 import math
 from collections.abc import Callable
 from pathlib import Path
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -31,6 +41,73 @@ def linear_reward(weights: jax.Array, bins: jax.Array, n_bins: int) -> jax.Array
     """w·phi(s) from the bins, without the one-hot features: (n_features,) weights,
     (..., n_sensors) bins -> (...) float32."""
     return jnp.take(weights, feature_index(bins.astype(jnp.int32), n_bins)).sum(axis=-1)
+
+
+class StateReward(eqx.Module):
+    """A reward of the state reached, r(s'), from its bins: (..., n_sensors) int -> (...) float32.
+
+    Subclasses hold arrays as leaves and everything else as static fields, so that a reward passes
+    through `jax.jit` as an argument."""
+
+    n_bins: eqx.AbstractVar[int]
+
+    @abc.abstractmethod
+    def __call__(self, bins: jax.Array) -> jax.Array:
+        """(..., n_sensors) int bins -> (...) float32 rewards."""
+
+    @property
+    def is_linear(self) -> bool:
+        """Whether the reward is w·phi (`LinearReward`)."""
+        return False
+
+
+class LinearReward(StateReward):
+    """r(s') = w·phi(s'), the paper's reward."""
+
+    weights: jax.Array
+    """(n_features,) float32 w."""
+    n_bins: int = eqx.field(static=True)
+
+    def __call__(self, bins: jax.Array) -> jax.Array:
+        return linear_reward(self.weights, bins, self.n_bins)
+
+    @property
+    def is_linear(self) -> bool:
+        return True
+
+
+def as_reward(reward: StateReward | np.ndarray | jax.Array, params: SimParams, *, source: str) -> StateReward:
+    """A reward as a `StateReward`: a weight array becomes the linear reward (validated by
+    `check_weights`, UserError naming `source`), a StateReward is returned as it is."""
+    if isinstance(reward, StateReward):
+        return reward
+    w = check_weights(np.asarray(reward), params, source=source)
+    return LinearReward(weights=jnp.asarray(w), n_bins=params.n_bins)
+
+
+def reward_vector(reward: StateReward) -> np.ndarray:
+    """Every array leaf of a reward, raveled and concatenated: (k,) float32 (a linear reward: w).
+    What a checkpoint stores to refuse resuming on another reward."""
+    leaves = [np.asarray(x, np.float32).ravel() for x in jax.tree.leaves(reward)]
+    return np.concatenate(leaves) if leaves else np.zeros(0, np.float32)
+
+
+def reward_fingerprint(reward: StateReward) -> str:
+    """16 hex digits identifying a reward: the SHA-256 of its kind, its static fields and its leaves."""
+    structure = str(jax.tree.structure(reward))
+    digest = hashlib.sha256(structure.encode())
+    digest.update(np.ascontiguousarray(reward_vector(reward), dtype="<f4").tobytes())
+    return digest.hexdigest()[:16]
+
+
+def state_rewards(reward: StateReward, bins: np.ndarray) -> np.ndarray:
+    """r(s) of N states: (N, n_sensors) bins -> (N,) float64."""
+    return np.asarray(_call_reward(reward, jnp.asarray(np.asarray(bins), jnp.int32)), np.float64)
+
+
+@jax.jit
+def _call_reward(reward: StateReward, bins: jax.Array) -> jax.Array:
+    return reward(bins)
 
 
 NEAR_AHEAD = 7.2
@@ -173,3 +250,37 @@ def _weights_from_toml(path: Path, params: SimParams) -> np.ndarray:
 
 def _is_number(v: object) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def save_reward(folder: Path | str, reward: StateReward) -> Path:
+    """Write a reward into `folder` as its one reward file (`irldrive.runfiles.reward_file`): a linear
+    reward's weights.npy, a reward network's reward_net.npz; returns the path. Other kinds (the
+    nonlinear ground truths) are named, not saved: TypeError."""
+    from irldrive.io import atomic_save_npy
+    from irldrive.reward_net import RewardNet, save_reward_net
+    from irldrive.runfiles import REWARD_NET_FILE, WEIGHTS_FILE
+
+    folder = Path(folder)
+    if isinstance(reward, LinearReward):
+        path = folder / WEIGHTS_FILE
+        atomic_save_npy(path, np.asarray(reward.weights, np.float32))
+    elif isinstance(reward, RewardNet):
+        path = folder / REWARD_NET_FILE
+        save_reward_net(path, reward)
+    else:
+        raise TypeError(f"a {type(reward).__name__} has no file format")
+    return path
+
+
+def load_reward(path: Path | str, params: SimParams) -> StateReward:
+    """The reward in a file: weights (.npy or .toml) as a LinearReward, a reward network (.npz) as a
+    RewardNet (`irldrive.reward_net`); UserError naming the file otherwise."""
+    path = Path(path)
+    if path.suffix == ".npz":
+        from irldrive.reward_net import load_reward_net
+
+        net = load_reward_net(path, n_features=params.n_features)
+        if net.n_bins != params.n_bins:
+            raise UserError(f"{path}: a reward of {net.n_bins} bins per sensor, expected {params.n_bins}")
+        return net
+    return LinearReward(weights=jnp.asarray(load_weights(path, params)), n_bins=params.n_bins)

@@ -36,7 +36,9 @@ CHECKPOINT_FILE = "latest.npz"
 EVALUATION_FILE = "evaluation.json"
 """The evaluation's figures."""
 WEIGHTS_FILE = "weights.npy"
-"""(n_features,) reward weights a DQN run trained on."""
+"""(n_features,) reward weights a DQN run trained on (a linear reward's)."""
+REWARD_NET_FILE = "reward_net.npz"
+"""A reward network a DQN run trained on, instead of WEIGHTS_FILE (`irldrive.reward_net`)."""
 DEMOS_FILE = "demos.npz"
 """The expert demonstrations of an IRL run."""
 STATE_FILE = "irl_state.npz"
@@ -73,3 +75,11 @@ def irl_dir(run: Path | str) -> Path:
 def final_dir(run: Path | str) -> Path:
     """The final agent's `irldrive train` run within an experiment's run."""
     return Path(run) / FINAL_DIR
+
+
+def reward_file(folder: Path | str) -> Path:
+    """The reward file of a folder that holds one (an IRL iteration's, a training run's): its
+    WEIGHTS_FILE, else its REWARD_NET_FILE; WEIGHTS_FILE's path when it holds neither yet."""
+    folder = Path(folder)
+    net = folder / REWARD_NET_FILE
+    return net if net.exists() and not (folder / WEIGHTS_FILE).exists() else folder / WEIGHTS_FILE

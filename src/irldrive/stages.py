@@ -64,15 +64,18 @@ def irl_loop(
     log: Log = print,
 ) -> IRLHistory:
     """The IRL loop on the demonstrations in `demos`, in `<run>/irl/`; `resume` continues it."""
-    from irldrive.irl.demos import expert_feature_expectations
-    from irldrive.irl.loop import run_irl
+    from irldrive.irl.demos import expert_feature_expectations, expert_visits
+    from irldrive.irl.loop import irl_method, run_irl
 
     mu_e = expert_feature_expectations(Path(demos), config)
+    visits = expert_visits(Path(demos), config) if irl_method(config).uses_states else None
     log(
         f"IRL: {config.irl.method}, {config.irl.iterations} iterations of {config.irl.rl_iterations} "
         "DQN iterations"
     )
-    return run_irl(config, mu_e, irl_dir(run), resume=resume, progress=progress, log=log)
+    return run_irl(
+        config, mu_e, irl_dir(run), expert_visits=visits, resume=resume, progress=progress, log=log
+    )
 
 
 def final_agent(
@@ -151,12 +154,15 @@ class FinalAgentBeside:
     def start(cls, config: ExperimentConfig, run: Path | str) -> FinalAgentBeside | None:
         """The waiting process, or None where it cannot help: no final agent to train, a final policy
         known only once the loop ends, a final agent trained already, or no second core."""
-        from irldrive.irl.final_agent import final_weights_file
-        from irldrive.runfiles import Q_NETWORK_FILE, final_dir
+        from irldrive.irl.loop import irl_method
+        from irldrive.runfiles import Q_NETWORK_FILE, WEIGHTS_FILE, final_dir, irl_dir, iteration_dir
 
         run = Path(run)
-        folder, weights = final_dir(run), final_weights_file(run, config.irl.iterations)
+        folder = final_dir(run)
+        weights = iteration_dir(irl_dir(run), config.irl.iterations) / WEIGHTS_FILE
         if not (config.final.retrain and config.irl.final_policy == "last") or _cores() < 2:
+            return None
+        if irl_method(config).uses_states:  # its reward is a network, not the weights file waited for
             return None
         if (folder / Q_NETWORK_FILE).exists():
             return None

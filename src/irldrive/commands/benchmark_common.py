@@ -19,7 +19,7 @@ from rich.progress import (
 
 from irldrive.commands.common import add_config_arguments, add_ray_arguments
 from irldrive.groundtruth.benchmark import METHODS
-from irldrive.groundtruth.catalog import shipped_rewards
+from irldrive.groundtruth.catalog import reward_names
 
 
 def add_reward_argument(p: argparse.ArgumentParser) -> None:
@@ -27,7 +27,7 @@ def add_reward_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--reward",
         required=True,
-        help=f"a shipped reward ({', '.join(shipped_rewards())}) or a reward file (.toml or .npy of weights)",
+        help=f"a shipped reward ({', '.join(reward_names())}) or a reward file (.toml or .npy of weights)",
     )
 
 

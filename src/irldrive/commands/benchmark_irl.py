@@ -85,12 +85,12 @@ def run(args: argparse.Namespace) -> int:
     demos = parse_demos(args.demos or (",".join(map(str, QUICK_DEMOS)) if args.quick else DEFAULT_DEMOS))
     seeds = parse_seeds(args.seeds or (str(QUICK_SEEDS) if args.quick else DEFAULT_SEEDS))
     config, bench = load_config(args.config, args.set, quick=args.quick)
-    name, weights = resolve_reward(args.reward, config.sim)
+    name, reward = resolve_reward(args.reward, config.sim)
     if args.ray:
         import_ray()  # a one-line error now, not after the expert
     bm = Benchmark(
         reward_name=name,
-        weights=weights,
+        reward=reward,
         config=config,
         bench=bench,
         out=args.out,
@@ -245,6 +245,7 @@ def _reference_lines(refs: dict[str, dict[str, float]]) -> list[str]:
             f"{traffic} traffic: expert return {r['expert_return']:.2f} (collisions "
             f"{pct(r['expert_collision_rate'])}), random policy {r['random_return']:.2f} "
             f"({pct(r['random_collision_rate'])})"
+            + (f"; r*'s best linear fit: EPIC {r['linear_fit_epic']:.3f}" if "linear_fit_epic" in r else "")
         )
     return lines
 

@@ -109,10 +109,10 @@ def run(args: argparse.Namespace) -> int:
     seeds = parse_seeds(args.seeds or str(QUICK_SEEDS if args.quick else DEFAULT_SEEDS))
     config, bench = load_config(args.config, args.set, quick=args.quick)
     worlds = resolve_worlds(args.worlds or (QUICK_WORLDS if args.quick else DEFAULT_WORLDS), config.sim)
-    name, weights = resolve_reward(args.reward, config.sim)
+    name, reward = resolve_reward(args.reward, config.sim)
     tb = Transfer(
         reward_name=name,
-        weights=weights,
+        reward=reward,
         config=config,
         bench=bench,
         worlds=worlds,

@@ -1,11 +1,12 @@
-"""`irldrive train`: train the DQN on a reward w·phi and evaluate its greedy policy.
+"""`irldrive train`: train the DQN on a reward and evaluate its greedy policy.
 
 irldrive train --reward handmade --out runs/x [--steps N] [--set dqn.learning_rate=1e-3] [--tensorboard]
 irldrive train --weights W.npy --config configs/dqn/final_agent.toml --out runs/x
+irldrive train --reward-net runs/irl_adversarial --out runs/y   # a learned reward network
 irldrive train --resume --out runs/x          # continue a killed run exactly where it stopped
 
 The DQN is configs/dqn/train.toml with the [dqn] of --config and the --set fields laid over it.
-A run folder holds config.toml (its [reward], [dqn] and [sim]), weights.npy, metrics.jsonl,
+A run folder holds config.toml (its [reward], [dqn] and [sim]), weights.npy (or reward_net.npz), metrics.jsonl,
 checkpoints/latest.npz, q_network.npz, figures/learning_curve.png, evaluation.json and
 platform.jsonl. `start_run` and `train_run` are the command's two halves, also used by the
 experiment's final agent (`irldrive.irl.final_agent`).
@@ -25,11 +26,11 @@ import numpy as np
 
 from irldrive.config import apply_overrides, from_dict, merge_tables, preset, read_toml, to_dict, write_toml
 from irldrive.errors import UserError
-from irldrive.io import atomic_save_npy, atomic_write_text
+from irldrive.io import atomic_write_text
 from irldrive.platform_record import record_platform
-from irldrive.rewards import check_weights, handmade_weights, load_weights
+from irldrive.rewards import StateReward, as_reward, handmade_weights, load_reward, load_weights, save_reward
 from irldrive.rl.config import DQNConfig
-from irldrive.runfiles import CONFIG_FILE, CURVE_FILE, EVALUATION_FILE, WEIGHTS_FILE
+from irldrive.runfiles import CONFIG_FILE, CURVE_FILE, EVALUATION_FILE, REWARD_NET_FILE, WEIGHTS_FILE
 from irldrive.sim.params import SimParams
 
 if TYPE_CHECKING:
@@ -54,34 +55,58 @@ def resolve_configs(data: dict[str, Any], *, where: str) -> tuple[DQNConfig, Sim
 
 
 def start_run(
-    out: Path | str, config: DQNConfig, params: SimParams, weights: np.ndarray, *, source: str
+    out: Path | str,
+    config: DQNConfig,
+    params: SimParams,
+    reward: StateReward | np.ndarray,
+    *,
+    source: str,
 ) -> None:
-    """Write a fresh run's config.toml and weights.npy into `out` (nothing trains yet); a folder that
-    holds a run already is refused."""
+    """Write a fresh run's config.toml and its reward file (weights.npy, or reward_net.npz for a
+    reward network) into `out` (nothing trains yet); a folder that holds a run already is refused."""
     out = Path(out)
     if (out / CONFIG_FILE).exists():
         raise UserError(
             f"--out {out}: already holds a training run; pass --resume or choose another directory"
         )
-    weights = check_weights(np.asarray(weights), params, source=source)
+    r = as_reward(reward, params, source=source)
     out.mkdir(parents=True, exist_ok=True)
-    atomic_save_npy(out / WEIGHTS_FILE, weights)
+    file = save_reward(out, r)
     write_toml(
         out / CONFIG_FILE,
-        {"reward": {"source": source, "file": WEIGHTS_FILE}, "dqn": to_dict(config), "sim": params.to_dict()},
+        {"reward": {"source": source, "file": file.name}, "dqn": to_dict(config), "sim": params.to_dict()},
     )
 
 
-def read_run(out: Path | str) -> tuple[DQNConfig, SimParams, np.ndarray, str]:
-    """(config, params, weights, the reward's source) of the run in `out`."""
+def read_run(out: Path | str) -> tuple[DQNConfig, SimParams, StateReward, str]:
+    """(config, params, reward, the reward's source) of the run in `out`."""
     path = Path(out) / CONFIG_FILE
     if not path.exists():
         raise UserError(f"--resume: {out} holds no run ({CONFIG_FILE} missing)")
     data = read_toml(path)
     reward = data.pop("reward", {})
     config, params = resolve_configs(data, where=str(path))
-    weights = load_weights(Path(out) / WEIGHTS_FILE, params)
-    return config, params, weights, str(reward.get("source", WEIGHTS_FILE))
+    file = str(reward.get("file", WEIGHTS_FILE))
+    if file not in (WEIGHTS_FILE, REWARD_NET_FILE):
+        raise UserError(f"{path}: [reward] file = {file!r}: expected {WEIGHTS_FILE!r} or {REWARD_NET_FILE!r}")
+    return config, params, load_reward(Path(out) / file, params), str(reward.get("source", file))
+
+
+def reward_net_of(path: Path, params: SimParams) -> tuple[StateReward, str]:
+    """The reward network `--reward-net` names: a reward_net.npz file, a folder holding one (an IRL
+    iteration's, a training run's), or an IRL run (`irldrive irl --out`, or its irl/ folder) whose
+    last RL step trained on one; (reward, its path as the run's source)."""
+    candidates = [path] if path.suffix == ".npz" else [path / REWARD_NET_FILE]
+    for loop in (path, path / "irl"):
+        done = sorted((loop / "iterations").glob("[0-9][0-9]/" + REWARD_NET_FILE))
+        candidates += done[-1:]
+    for file in candidates:
+        if file.is_file():
+            return load_reward(file, params), file.as_posix()
+    raise UserError(
+        f"--reward-net {path}: expected a {REWARD_NET_FILE} file, a folder holding one, or an IRL run "
+        "of a method that learns a reward network (irl.method = adversarial)"
+    )
 
 
 def train_run(
@@ -104,7 +129,7 @@ def train_run(
     from irldrive.runfiles import CHECKPOINT_DIR, CHECKPOINT_FILE, COLLISIONS_FIGURE, METRICS_FILE
 
     out = Path(out)
-    config, params, weights, source = read_run(out)
+    config, params, reward, source = read_run(out)
     # A run killed before its first checkpoint starts over (train() drops its partial metrics).
     resume = (out / CHECKPOINT_DIR / CHECKPOINT_FILE).exists()
     record_platform(out, "train")
@@ -114,7 +139,7 @@ def train_run(
         f"about {config.session_updates():,} updates"
     )
     result = train(
-        config, weights, params, out_dir=out, resume=resume, progress=progress, tensorboard=tensorboard
+        config, reward, params, out_dir=out, resume=resume, progress=progress, tensorboard=tensorboard
     )
     log(f"trained in {result.seconds:.1f} s")
     plot_learning_curve(read_metrics(out / METRICS_FILE), out / CURVE_FILE, title=f"DQN on reward {source}")
@@ -151,14 +176,22 @@ def train_run(
 def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = subparsers.add_parser(
         "train",
-        help="train the DQN on a reward w·phi (hand-made or a weights file)",
-        description="Train the Deep Q-Network on the reward r = w·phi(s') and evaluate its greedy policy. "
+        help="train the DQN on a reward (hand-made, a weights file, or a learned reward network)",
+        description="Train the Deep Q-Network on a reward r(s'): w·phi(s') of given weights, or a reward "
+        "network learned by IRL, and evaluate its greedy policy. "
         "The DQN is configs/dqn/train.toml with --config's [dqn] and the --set fields over it.",
     )
     src = p.add_mutually_exclusive_group()
     src.add_argument("--weights", type=Path, default=None, help="reward weights (.npy or .toml)")
     src.add_argument(
         "--reward", choices=("handmade",), default=None, help="a reward that ships with irldrive"
+    )
+    src.add_argument(
+        "--reward-net",
+        type=Path,
+        default=None,
+        metavar="RUN",
+        help="a learned reward network: its reward_net.npz, or an IRL run of irl.method = adversarial",
     )
     p.add_argument("--out", required=True, type=Path, help="the run directory to write (runs/x)")
     p.add_argument("--steps", type=int, default=None, help="env steps to train (default: dqn.total_steps)")
@@ -208,11 +241,14 @@ def _start_from_arguments(args: argparse.Namespace) -> None:
         if args.weights is None:
             raise UserError("--wait-for-weights waits for the --weights file; give one")
         wait_for_file(args.weights)
+    reward: StateReward | np.ndarray
     if args.weights is not None:
-        weights, source = load_weights(args.weights, params), str(args.weights)
+        reward, source = load_weights(args.weights, params), str(args.weights)
+    elif args.reward_net is not None:
+        reward, source = reward_net_of(args.reward_net, params)
     else:
-        weights, source = handmade_weights(params), "handmade"
-    start_run(args.out, config, params, weights, source=source)
+        reward, source = handmade_weights(params), "handmade"
+    start_run(args.out, config, params, reward, source=source)
 
 
 def _refuse_flags_on_resume(args: argparse.Namespace) -> None:
@@ -221,6 +257,7 @@ def _refuse_flags_on_resume(args: argparse.Namespace) -> None:
         for flag, value in (
             ("--weights", args.weights),
             ("--reward", args.reward),
+            ("--reward-net", args.reward_net),
             ("--steps", args.steps),
             ("--config", args.config),
             ("--set", args.overrides or None),
@@ -237,8 +274,10 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--eval-episodes must be >= 0, got {args.eval_episodes}")
     if args.resume:
         _refuse_flags_on_resume(args)
-    elif args.weights is None and args.reward is None:
-        raise UserError("give the reward: --weights W.npy or --reward handmade (or --resume a run)")
+    elif args.weights is None and args.reward is None and args.reward_net is None:
+        raise UserError(
+            "give the reward: --weights W.npy, --reward handmade or --reward-net RUN (or --resume a run)"
+        )
     else:
         _start_from_arguments(args)
     train_run(

@@ -27,7 +27,8 @@ from collections.abc import Sequence
 import jax.numpy as jnp
 import numpy as np
 
-from irldrive.rewards import linear_reward
+from irldrive.rewards import LinearReward, StateReward
+from irldrive.rewards import state_rewards as reward_values
 from irldrive.sim.rollout import EpisodeBatch
 
 CONSTANT_TOLERANCE = 1e-9
@@ -66,7 +67,13 @@ def state_rewards(weights: np.ndarray, bins: np.ndarray, n_bins: int) -> np.ndar
             f"expected (n_sensors * n_bins,) weights and (N, n_sensors) bins, got {w.shape} and {b.shape} "
             f"with n_bins = {n_bins}"
         )
-    return np.asarray(linear_reward(w, jnp.asarray(b), n_bins), np.float64)
+    return reward_values(LinearReward(weights=w, n_bins=n_bins), b)
+
+
+def reward_epic(reward_a: StateReward, reward_b: StateReward, bins: np.ndarray) -> float:
+    """EPIC distance of two state-only rewards (any kind: linear, a network, a nonlinear ground
+    truth) over the coverage states (N, n_sensors) bins (`coverage_states`)."""
+    return epic_distance(reward_values(reward_a, bins), reward_values(reward_b, bins))
 
 
 def linear_epic(weights_a: np.ndarray, weights_b: np.ndarray, bins: np.ndarray, n_bins: int) -> float:

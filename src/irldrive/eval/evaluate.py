@@ -33,6 +33,7 @@ from irldrive.experts.scripted import scripted_policy
 from irldrive.io import atomic_write_text
 from irldrive.irl.final_agent import final_agent, loop_agent, own_reward
 from irldrive.irl.loop import IRLHistory, final_choice
+from irldrive.rewards import LinearReward, StateReward
 from irldrive.runfiles import (
     COLLISIONS_FIGURE,
     CONFIG_FILE,
@@ -119,6 +120,14 @@ def evaluate_loop(out: Path | str, *, episodes: int | None = None) -> LoopEvalua
     return LoopEvaluation(episodes=config.eval.episodes, expert=expert, loop=loop)
 
 
+def own_values(ev: Evaluation, reward: StateReward) -> np.ndarray:
+    """(E,) each episode's value under a reward, (1 - gamma) sum_t gamma^t r(s_t): w·mu_e for a
+    linear reward."""
+    if isinstance(reward, LinearReward):
+        return ev.mus @ np.asarray(reward.weights, np.float64)
+    return (1.0 - ev.gamma) * ev.returns(reward)
+
+
 def evaluate_run(
     out: Path | str, *, episodes: int | None = None, loop: LoopEvaluation | None = None
 ) -> dict[str, Any]:
@@ -136,12 +145,11 @@ def evaluate_run(
             f"the loop was evaluated on {loop.episodes} roads, the run asks for {config.eval.episodes}"
         )
     reward = own_reward(config, history, run.out)
-    w_own = None if reward is None else np.asarray(reward[1], np.float64)
 
     def metrics(ev: Evaluation) -> dict[str, Any]:
         record = dict(ev.metrics)
-        if w_own is not None:
-            record["value_under_own_reward"] = float((ev.mus @ w_own).mean())
+        if reward is not None:
+            record["value_under_own_reward"] = float(own_values(ev, reward[1]).mean())
         return record
 
     expert_ev = loop.expert
@@ -164,10 +172,10 @@ def evaluate_run(
     )
     mu_a = agent_ev.mu
 
-    if w_own is not None:  # paired on the same roads: the standard error of the mean difference
-        expert_values = expert_ev.mus @ w_own
+    if reward is not None:  # paired on the same roads: the standard error of the mean difference
+        expert_values = own_values(expert_ev, reward[1])
         for record, ev in evaluations:
-            gap = ev.mus @ w_own - expert_values
+            gap = own_values(ev, reward[1]) - expert_values
             record["value_gap_to_expert_stderr"] = (
                 float(gap.std(ddof=1) / np.sqrt(len(gap))) if len(gap) > 1 else None
             )

@@ -16,6 +16,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from irldrive.data.feature_expectations import batch_episode_feature_sums
@@ -30,6 +32,7 @@ from irldrive.eval.collisions import (
 )
 from irldrive.eval.metrics import collision_rate, lane_keeping, lateral_jerk
 from irldrive.eval.rollouts import Agent, Mixture, mixture_components, rollout_agent
+from irldrive.rewards import LinearReward, StateReward
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch
 from irldrive.sim.scenarios import seeded_road_batches
@@ -63,6 +66,9 @@ class Evaluation:
     """The first batch of episodes of the most probable component, as host arrays (for figures)."""
     first_views: StruckCarViews
     """`struck_car_views` of first_batch."""
+    visits: tuple[tuple[float, np.ndarray, np.ndarray], ...] = ()
+    """Every state of every episode, per component: (probability, bins (E, T+1, n_sensors) as small unsigned ints,
+    valid (E, T+1) bool), for the returns of a reward that is not linear in phi."""
 
     @property
     def episodes(self) -> int:
@@ -78,9 +84,19 @@ class Evaluation:
         """(n_features,) float64: the mean feature expectations."""
         return self.mus.mean(axis=0)
 
-    def returns(self, weights: np.ndarray) -> np.ndarray:
-        """(E,) float64: each episode's discounted return under w·phi, w·mu_e / (1 - gamma)."""
-        return self.mus @ np.asarray(weights, np.float64) / (1.0 - self.gamma)
+    def returns(self, reward: StateReward | np.ndarray) -> np.ndarray:
+        """(E,) float64: each episode's discounted return sum_{t=0}^{T} gamma^t r(s_t). For weights w
+        or a `LinearReward` that is w·mu_e / (1 - gamma); any other reward sums over `visits`."""
+        if not isinstance(reward, StateReward):
+            return self.mus @ np.asarray(reward, np.float64) / (1.0 - self.gamma)
+        if isinstance(reward, LinearReward):
+            return self.mus @ np.asarray(reward.weights, np.float64) / (1.0 - self.gamma)
+        if not self.visits:
+            raise ValueError("this evaluation kept no states: returns of a nonlinear reward need them")
+        return sum(
+            p * np.asarray(discounted_returns(reward, bins, valid, self.gamma), np.float64)
+            for p, bins, valid in self.visits
+        )  # type: ignore[return-value]
 
     def summary(self) -> str:
         """One paragraph for the command line."""
@@ -97,6 +113,15 @@ class Evaluation:
         )
 
 
+@jax.jit
+def discounted_returns(reward: StateReward, bins: jax.Array, valid: jax.Array, gamma: float) -> jax.Array:
+    """(E,) float32 sum_t gamma^t r(s_t) over each episode's valid states: bins (E, T+1, n_sensors),
+    valid (E, T+1)."""
+    discount = jnp.asarray(gamma, jnp.float32) ** jnp.arange(bins.shape[1], dtype=jnp.float32)
+    rewards = reward(jnp.asarray(bins, jnp.int32))
+    return jnp.sum(jnp.where(valid, rewards * discount, 0.0), axis=1)
+
+
 @dataclasses.dataclass
 class _Component:
     """What one policy's episodes add up to, batch by batch."""
@@ -105,6 +130,7 @@ class _Component:
     collisions: list[np.ndarray] = dataclasses.field(default_factory=list)
     lengths: list[np.ndarray] = dataclasses.field(default_factory=list)
     tracks: list[tuple[np.ndarray, ...]] = dataclasses.field(default_factory=list)
+    states: list[tuple[np.ndarray, np.ndarray]] = dataclasses.field(default_factory=list)
     kinds: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(len(CollisionKinds._fields), int))
     sights: list[CollisionSight] = dataclasses.field(default_factory=list)
     first: tuple[EpisodeBatch, StruckCarViews] | None = None
@@ -115,6 +141,9 @@ class _Component:
         self.lengths.append(np.asarray(out.length, np.float64))
         self.tracks.append(
             tuple(np.asarray(a) for a in (out.lane, out.lateral_offset, out.ego[..., 2], out.valid))
+        )
+        self.states.append(
+            (np.asarray(out.bins).astype(np.min_scalar_type(params.n_bins - 1)), np.asarray(out.valid))
         )
         self.kinds += np.asarray(batch_collision_kinds(out, params))
         views = struck_car_views(out, params)
@@ -219,4 +248,8 @@ def evaluate(
         sight=main.sight() if len(runs) == 1 else None,
         first_batch=main.first[0],
         first_views=main.first[1],
+        visits=tuple(
+            (p, np.concatenate([b for b, _ in r.states]), np.concatenate([v for _, v in r.states]))
+            for p, r in zip(probs, runs, strict=True)
+        ),
     )

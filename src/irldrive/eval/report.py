@@ -62,7 +62,13 @@ def loop_figures(run: RunData) -> dict[str, Path]:
     figs = out / "figures"
     best = _final_iteration(run)
     paths: dict[str, Path] = {}
-    w_final = np.load(iteration_dir(irl_dir(out), best) / WEIGHTS_FILE)
+    weights_file = iteration_dir(irl_dir(out), best) / WEIGHTS_FILE
+    if not weights_file.exists():
+        raise UserError(
+            f"{weights_file}: missing; the report draws the paper's weights per sensor and bin, which "
+            f"a reward network ({config.irl.method}) has not: evaluate it with `irldrive evaluate`"
+        )
+    w_final = np.load(weights_file)
     paths["weights"] = weights_figure(w_final, config.sim, figs / "weights.png")
     paths["margin"] = margin_figure(history.ts, figs / "margin.png", epsilon=config.irl.epsilon or None)
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from irldrive import runfiles
 from irldrive.errors import UserError
-from irldrive.rewards import linear_reward
+from irldrive.rewards import StateReward
 from irldrive.rl.network import QNetwork
 from irldrive.sim.core import Observation
 from irldrive.sim.params import SimParams
@@ -91,10 +91,10 @@ def mixture_components(agent: Agent | Mixture) -> list[tuple[Agent, float]]:
     return parts
 
 
-@partial(jax.jit, static_argnames=("n_bins",))
-def _returns(weights: jax.Array, bins: jax.Array, valid: jax.Array, n_bins: int) -> jax.Array:
-    """(E,) undiscounted returns sum_{t>=1} w·phi(s_t) of E episodes (bins (E, T+1, n_sensors))."""
-    rewards = linear_reward(weights, bins[:, 1:], n_bins)  # (E, T)
+@jax.jit
+def _returns(reward: StateReward, bins: jax.Array, valid: jax.Array) -> jax.Array:
+    """(E,) undiscounted returns sum_{t>=1} r(s_t) of E episodes (bins (E, T+1, n_sensors))."""
+    rewards = reward(bins[:, 1:])  # (E, T)
     return jnp.sum(jnp.where(valid[:, 1:], rewards, 0.0), axis=1)
 
 
@@ -102,19 +102,20 @@ class ValidationScore(NamedTuple):
     """How a network drove the validation roads: what a training session compares its networks by."""
 
     mean_return: float
-    """Mean undiscounted return under r = w·phi(s') (a collision forfeits the rest of the episode)."""
+    """Mean undiscounted return under the session's reward r(s') (a collision forfeits the rest of the
+    episode)."""
     collision_free: float
     """Share of the episodes without a collision."""
 
 
 def greedy_validation(
-    q: QNetwork, weights: jax.Array, params: SimParams, *, episodes: int, seed: int, pad: bool = True
+    q: QNetwork, reward: StateReward, params: SimParams, *, episodes: int, seed: int, pad: bool = True
 ) -> ValidationScore:
     """The greedy policy on `episodes` random roads of `seed` (`DQNConfig.validation_episodes`);
     `pad` as in `rollout_greedy`."""
     k_init, k_run = jax.random.split(jax.random.key(seed))
     out = rollout_greedy(q, k_run, random_scenarios(k_init, episodes, params), params, pad=pad)
-    returns = _returns(weights, out.bins, out.valid, params.n_bins)
+    returns = _returns(reward, out.bins, out.valid)
     return ValidationScore(
         mean_return=float(jnp.mean(returns)), collision_free=float(1.0 - jnp.mean(out.collision))
     )

@@ -8,6 +8,6 @@ harder held-out traffic), `benchmark` (the protocol: every method x demonstratio
 `settings` (its own config sections and `--quick` budgets).
 """
 
-from irldrive.groundtruth.catalog import resolve_reward, shipped_rewards
+from irldrive.groundtruth.catalog import resolve_reward, reward_names, shipped_rewards
 
-__all__ = ["resolve_reward", "shipped_rewards"]
+__all__ = ["resolve_reward", "reward_names", "shipped_rewards"]

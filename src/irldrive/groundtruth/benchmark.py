@@ -49,19 +49,22 @@ from irldrive.baselines.bc import train_bc
 from irldrive.config import to_dict
 from irldrive.data.feature_expectations import feature_expectations_from_batch
 from irldrive.data.trajectories import Trajectories
+from irldrive.data.visits import visits_from_batch
 from irldrive.errors import UserError
-from irldrive.eval.epic import coverage_states, linear_epic
+from irldrive.eval.epic import coverage_states, reward_epic
 from irldrive.eval.evaluation import Evaluation, evaluate
 from irldrive.eval.rollouts import Agent, Mixture, rollout_greedy
 from irldrive.experiment import ExperimentConfig, experiment_to_dict
 from irldrive.groundtruth import experts
 from irldrive.groundtruth.experts import expert_key
+from irldrive.groundtruth.nonlinear import linear_fit
 from irldrive.groundtruth.score import Reference, mean_ci95, reference, score
 from irldrive.groundtruth.settings import BenchmarkConfig
 from irldrive.io import atomic_write_text
 from irldrive.irl.final_agent import loop_agent
-from irldrive.irl.loop import final_choice, rl_step_dqn, run_irl
+from irldrive.irl.loop import final_choice, irl_method, rl_step_dqn, run_irl
 from irldrive.irl.methods import method_names
+from irldrive.rewards import LinearReward, StateReward, as_reward, reward_vector
 from irldrive.rl.network import QNetwork
 from irldrive.rl.session import train
 from irldrive.runfiles import CHECKPOINT_DIR, CHECKPOINT_FILE, irl_dir
@@ -91,9 +94,9 @@ class Learned(NamedTuple):
     """The policy the run is scored by."""
     seconds: float
     """Wall time of learning (s)."""
-    reward: np.ndarray | None
-    """(n_features,) the learned reward its policy was trained on; None without a single one (BC, a
-    mixture, the true-reward reference)."""
+    reward: StateReward | None
+    """The learned reward its policy was trained on (a linear method's: unit w·phi); None without a
+    single one (BC, a mixture, the true-reward reference)."""
     extra: dict[str, Any]
     """Method-specific entries of result.json."""
 
@@ -155,18 +158,20 @@ class Benchmark:
         self,
         *,
         reward_name: str,
-        weights: np.ndarray,
+        reward: StateReward | np.ndarray,
         config: ExperimentConfig,
         bench: BenchmarkConfig,
         out: Path,
         expert_cache: Path,
     ) -> None:
-        self.reward_name, self.weights = reward_name, np.asarray(weights, np.float32)
+        self.reward_name = reward_name
+        self.reward = as_reward(reward, config.sim, source=f"reward {reward_name}")
+        """r*, the ground truth."""
         self.config, self.bench, self.out = config, bench, Path(out)
         self.expert_cache = Path(expert_cache)
         self.spec: dict[str, Any] = {
             "reward_name": reward_name,
-            "weights": self.weights,
+            "reward": self.reward,
             "config": config,
             "bench": bench,
             "out": self.out.resolve(),
@@ -181,10 +186,11 @@ class Benchmark:
 
     def settings(self) -> dict[str, Any]:
         """What the results depend on (apart from the grid), as JSON-ready data."""
-        key = expert_key(self.weights, self.config.sim, self.bench.expert, self.bench.expert_selection)
+        key = expert_key(self.reward, self.config.sim, self.bench.expert, self.bench.expert_selection)
         data = {
             "reward": self.reward_name,
-            "weights": [float(v) for v in self.weights],
+            "weights": [float(v) for v in reward_vector(self.reward)],
+            "reward_kind": type(self.reward).__name__,
             "expert": key,
             "config": experiment_to_dict(self.config),
             "benchmark": to_dict(self.bench),
@@ -214,7 +220,7 @@ class Benchmark:
 
         if self._expert is None:
             self._expert = experts.optimal_expert(
-                self.weights,
+                self.reward,
                 self.config.sim,
                 self.bench.expert,
                 self.expert_cache,
@@ -233,7 +239,7 @@ class Benchmark:
         """An expert for w* and the random policy on the held-out roads of `params` (`score.reference`)."""
         cfg = self.config
         return reference(
-            expert, self.weights, params, episodes=cfg.eval.episodes, seed=cfg.eval.seed, gamma=cfg.dqn.gamma
+            expert, self.reward, params, episodes=cfg.eval.episodes, seed=cfg.eval.seed, gamma=cfg.dqn.gamma
         )
 
     def reference(self, traffic: str) -> Reference:
@@ -242,9 +248,21 @@ class Benchmark:
             self._references[traffic] = self.reference_on(self.expert(), self.params[traffic])
         return self._references[traffic]
 
+    def linear_fit_epic(self) -> float:
+        """The linear methods' ceiling on r*: the EPIC distance from r* of its best linear fit
+        (`nonlinear.linear_fit` over every state the expert visits on the held-out roads), over the
+        expert's and the random policy's first batches (0 for a linear r*)."""
+        ref = self.reference("normal")
+        visited = np.concatenate([bins[valid] for _, bins, valid in ref.expert.visits])
+        fit = linear_fit(self.reward, visited, self.config.sim.n_bins)
+        return reward_epic(
+            fit, self.reward, coverage_states([ref.expert.first_batch, ref.random.first_batch])
+        )
+
     def reference_summary(self) -> dict[str, dict[str, float]]:
-        """Per traffic setting: the expert's and the random policy's mean return and collision rate."""
-        out = {}
+        """Per traffic setting: the expert's and the random policy's mean return and collision rate;
+        for a nonlinear r* also the EPIC distance of its best linear fit (`linear_fit_epic`)."""
+        out: dict[str, dict[str, float]] = {}
         for traffic in TRAFFIC:
             ref = self.reference(traffic)
             out[traffic] = {
@@ -254,6 +272,8 @@ class Benchmark:
                 "random_collision_rate": ref.random.collision_rate,
                 "expert_episode_length": float(ref.expert.lengths.mean()),
             }
+        if not isinstance(self.reward, LinearReward):
+            out["normal"]["linear_fit_epic"] = self.linear_fit_epic()
         return out
 
     def demos(self, seed: int, episodes: int) -> EpisodeBatch:
@@ -303,14 +323,14 @@ class Benchmark:
         atomic_write_text(self.run_dir(key) / RESULT_FILE, json.dumps(finite(result), indent=1) + "\n")
         return result
 
-    def epic(self, reward: np.ndarray | None, own: Evaluation) -> float | None:
-        """EPIC distance of a learned reward from w* over the pooled states of the expert's, the random
+    def epic(self, reward: StateReward | None, own: Evaluation) -> float | None:
+        """EPIC distance of a learned reward from r* over the pooled states of the expert's, the random
         policy's and `own`'s first batch of held-out episodes in the normal traffic (None: no reward)."""
         if reward is None:
             return None
         ref = self.reference("normal")
         states = coverage_states([ref.expert.first_batch, ref.random.first_batch, own.first_batch])
-        return linear_epic(reward, self.weights, states, self.config.sim.n_bins)
+        return reward_epic(reward, self.reward, states)
 
     def learn(self, key: RunKey, batch: EpisodeBatch, say: Callable[[str], None]) -> Learned:
         """Learn one run's policy from its demonstrations `batch` (IRL: continuing or reading back
@@ -340,7 +360,7 @@ class Benchmark:
             say(f"DQN on w* for {iterations} iterations ({dqn.total_steps:,} env steps)")
             rl_dir = self.run_dir(key) / "rl"
             killed = (rl_dir / CHECKPOINT_DIR / CHECKPOINT_FILE).exists()  # continue where it stopped
-            result = train(dqn, self.weights, params, out_dir=rl_dir, resume=killed)
+            result = train(dqn, self.reward, params, out_dir=rl_dir, resume=killed)
             self.log(f"{key.name}: trained in {result.seconds:.1f} s")
             return Learned(result.q_network, result.seconds, None, {"env_steps": dqn.total_steps})
         mu_e, _ = feature_expectations_from_batch(batch, gamma=cfg.dqn.gamma, n_bins=params.n_bins)
@@ -357,15 +377,22 @@ class Benchmark:
             say(message)
 
         # resume=True also starts a fresh loop: it continues only a run whose state file exists.
+        method_of = irl_method(irl_config)
         history = run_irl(
-            irl_config, np.asarray(mu_e, np.float64), loop_dir, resume=True, progress=False, log=log
+            irl_config,
+            np.asarray(mu_e, np.float64),
+            loop_dir,
+            expert_visits=visits_from_batch(batch, gamma=cfg.dqn.gamma) if method_of.uses_states else None,
+            resume=True,
+            progress=False,
+            log=log,
         )
         choice = final_choice(irl_config, history)
         parts = loop_agent(irl_config, history, self.run_dir(key))
         agent: Agent | Mixture = parts[0][0] if len(parts) == 1 else parts
         # One policy pi(i), i >= 1, was trained on w(i) = ws[i - 1]; pi(0) and a mixture have no one reward.
         (only, _), *rest = choice.items()
-        reward = None if rest or only == 0 else np.asarray(history.ws[only - 1], np.float64)
+        reward = None if rest or only == 0 else method_of.reward(history.ws[only - 1])
         extra = {
             "iterations": history.done,
             "t": history.ts[-1],

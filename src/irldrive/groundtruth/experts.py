@@ -1,4 +1,4 @@
-"""Optimal experts for a known reward: a DQN trained on w* with a large budget, cached on disk.
+"""Optimal experts for a known reward: a DQN trained on r* with a large budget, cached on disk.
 
 The expert of a ground-truth benchmark is the best policy our learner finds for w* itself: the DQN of
 configs/dqn/expert.toml (`expert_dqn`; the benchmark's `[expert]`) given far more experience than the
@@ -10,10 +10,11 @@ independent sessions (docs/benchmark_irl.md):
                              scenarios (seed `validation_seed`, apart from any evaluation seed)
 
 and the expert is the session with the best validation return (model selection on validation
-scenarios, never on the held-out ones the score uses). The DQN trains on the unit vector
-w* / ||w*||, as the IRL loop's RL step does, so the expert depends on the reward's direction only.
+scenarios, never on the held-out ones the score uses). For a linear reward the DQN trains on the
+unit vector w* / ||w*||, as the IRL loop's RL step does, so the expert depends on the reward's
+direction only; a nonlinear reward is trained on as it is.
 
-Cache layout, `cache_dir/expert-<hash of (direction, params, configs)>/`:
+Cache layout, `cache_dir/expert-<hash of (the reward, params, configs)>/`:
 
     q_network.npz    the chosen network (written last: its presence means the expert is complete)
     expert.json      the reward, the configs, each session's validation return and collision rate
@@ -33,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import jax.numpy as jnp
 import numpy as np
 
 from irldrive.config import preset, to_dict
@@ -40,7 +42,7 @@ from irldrive.errors import UserError
 from irldrive.eval.evaluation import evaluate
 from irldrive.io import atomic_write_bytes, atomic_write_text
 from irldrive.irl.core import unit_reward
-from irldrive.rewards import check_weights
+from irldrive.rewards import LinearReward, StateReward, as_reward, reward_fingerprint, reward_vector
 from irldrive.rl.checkpoint import load_q_network
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.network import QNetwork
@@ -80,15 +82,36 @@ def expert_dqn() -> DQNConfig:
 EXPERT_SELECTION = ExpertSelection()
 
 
+def training_reward(reward: StateReward | np.ndarray, params: SimParams) -> StateReward:
+    """What the expert trains on: a linear reward's unit direction, any other reward as it is.
+    UserError for a linear reward that weighs nothing."""
+    r = as_reward(reward, params, source="reward weights")
+    if isinstance(r, LinearReward):
+        w = np.asarray(r.weights, np.float64)
+        if not np.any(w):
+            raise UserError("reward weights: all zero; an expert needs a reward that prefers something")
+        return LinearReward(weights=jnp.asarray(unit_reward(w)), n_bins=r.n_bins)
+    return r
+
+
 def expert_key(
-    weights: np.ndarray, params: SimParams, config: DQNConfig, selection: ExpertSelection = EXPERT_SELECTION
+    reward: StateReward | np.ndarray,
+    params: SimParams,
+    config: DQNConfig,
+    selection: ExpertSelection = EXPERT_SELECTION,
 ) -> str:
-    """16 hex digits of the SHA-256 of (the unit reward's float32 bytes, params, configs, CACHE_VERSION)."""
-    w = unit_reward(np.asarray(weights, np.float64))
+    """16 hex digits of the SHA-256 of (the training reward: a linear one's float32 bytes, another's
+    fingerprint; params, configs, CACHE_VERSION)."""
+    r = training_reward(reward, params)
+    what = (
+        np.ascontiguousarray(reward_vector(r), dtype="<f4").tobytes().hex()
+        if isinstance(r, LinearReward)
+        else {"fingerprint": reward_fingerprint(r), "kind": type(r).__name__}
+    )
     payload = json.dumps(
         {
             "version": CACHE_VERSION,
-            "weights": np.ascontiguousarray(w, dtype="<f4").tobytes().hex(),
+            "weights": what,
             "sim": params.to_dict(),
             "dqn": to_dict(config),
             "selection": dataclasses.asdict(selection),
@@ -100,7 +123,7 @@ def expert_key(
 
 def expert_dir(
     cache_dir: Path | str,
-    weights: np.ndarray,
+    weights: StateReward | np.ndarray,
     params: SimParams,
     config: DQNConfig,
     selection: ExpertSelection = EXPERT_SELECTION,
@@ -110,7 +133,7 @@ def expert_dir(
 
 
 def optimal_expert(
-    weights: np.ndarray,
+    reward: StateReward | np.ndarray,
     params: SimParams,
     dqn_config: DQNConfig,
     cache_dir: Path | str = Path("runs") / "experts",
@@ -119,13 +142,13 @@ def optimal_expert(
     progress: bool = False,
     log: Callable[[str], None] | None = None,
 ) -> QNetwork:
-    """The DQN expert for the reward `weights` ((n_features,) w*): loaded from the cache, or trained
-    (resuming a killed session) and cached. See the module docstring for the procedure and files."""
+    """The DQN expert for the reward r* (a StateReward, or (n_features,) weights w*): loaded from the
+    cache, or trained (resuming a killed session) and cached. See the module docstring for the
+    procedure and files."""
     say = log if log is not None else (lambda _msg: None)
-    w = check_weights(np.asarray(weights), params, source="reward weights")
-    if not np.any(w):
-        raise UserError("reward weights: all zero; an expert needs a reward that prefers something")
-    folder = expert_dir(cache_dir, w, params, dqn_config, selection)
+    truth = as_reward(reward, params, source="reward weights")
+    unit = training_reward(truth, params)
+    folder = expert_dir(cache_dir, truth, params, dqn_config, selection)
     net_file = folder / Q_NETWORK_FILE
     if net_file.exists():
         q, saved_config, saved_params = load_q_network(net_file)
@@ -136,7 +159,6 @@ def optimal_expert(
         say(f"expert: cached in {folder}")
         return q
 
-    unit = unit_reward(w.astype(np.float64))
     records: list[dict[str, float]] = []
     for k in range(selection.seeds):
         sdir = folder / f"seed-{k:02d}"
@@ -164,7 +186,7 @@ def optimal_expert(
             gamma=config.gamma,
         )
         record = {
-            "return": float(ev.returns(w).mean()),
+            "return": float(ev.returns(truth).mean()),
             "collision_rate": ev.collision_rate,
             "seconds": time.perf_counter() - t0,
         }
@@ -177,7 +199,7 @@ def optimal_expert(
         )
 
     best = int(np.argmax([r["return"] for r in records]))
-    _write_summary(folder, w, unit, dqn_config, selection, params, records, best)
+    _write_summary(folder, truth, unit, dqn_config, selection, params, records, best)
     # The chosen network, copied byte for byte; written last, it marks the expert complete.
     atomic_write_bytes(net_file, (folder / f"seed-{best:02d}" / Q_NETWORK_FILE).read_bytes())
     say(f"expert: session {best + 1} chosen (validation return {records[best]['return']:.2f}), in {folder}")
@@ -186,8 +208,8 @@ def optimal_expert(
 
 def _write_summary(
     folder: Path,
-    w: np.ndarray,
-    unit: np.ndarray,
+    truth: StateReward,
+    unit: StateReward,
     config: DQNConfig,
     selection: ExpertSelection,
     params: SimParams,
@@ -196,8 +218,9 @@ def _write_summary(
 ) -> None:
     summary: dict[str, Any] = {
         "cache_version": CACHE_VERSION,
-        "weights": [float(v) for v in w],
-        "unit_weights": [float(v) for v in unit],
+        "reward": type(truth).__name__,
+        "weights": [float(v) for v in reward_vector(truth)],
+        "unit_weights": [float(v) for v in reward_vector(unit)],
         "dqn": to_dict(config),
         "selection": dataclasses.asdict(selection),
         "sim": params.to_dict(),

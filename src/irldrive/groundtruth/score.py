@@ -1,9 +1,9 @@
-"""The ground-truth score: a policy's true return under w*, between a random policy's and the expert's.
+"""The ground-truth score: a policy's true return under r*, between a random policy's and the expert's.
 
 True return. For an episode s_0 .. s_T (T its length: a collision or the time limit) the true
-discounted return is J = sum_{t=0}^{T} gamma^t w*·phi(s_t) = w*·mu / (1 - gamma), with mu the episode's
-(1 - gamma)-normalised feature expectations as `irldrive.data.feature_expectations` defines them (so
-J counts s_0 and stops at a collision, like mu). J(pi) is its mean over the held-out scenarios.
+discounted return is J = sum_{t=0}^{T} gamma^t r*(s_t); for a linear r* = w*·phi that is
+w*·mu / (1 - gamma), with mu the episode's (1 - gamma)-normalised feature expectations as
+`irldrive.data.feature_expectations` defines them (so J counts s_0 and stops at a collision, like mu). J(pi) is its mean over the held-out scenarios.
 
 Held-out scenarios: `irldrive.eval.evaluation.evaluate`'s seeded roads, so every policy meets the
 same roads and the same respawn draws and the comparison is paired. Keep `seed` apart from the
@@ -28,7 +28,7 @@ from scipy import stats
 from irldrive.errors import UserError
 from irldrive.eval.evaluation import Evaluation, evaluate
 from irldrive.eval.rollouts import Agent, Mixture
-from irldrive.rewards import check_weights
+from irldrive.rewards import StateReward, as_reward
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import random_policy
 
@@ -36,16 +36,16 @@ from irldrive.sim.rollout import random_policy
 class Reference(NamedTuple):
     """The two ends of the score's scale on one reward and one set of held-out scenarios."""
 
-    weights: np.ndarray
-    """(n_features,) float64 w*, the true reward."""
+    reward: StateReward | np.ndarray
+    """r*, the true reward (weights w* stand for w*·phi)."""
     expert: Evaluation
     """The optimal expert (score 1)."""
     random: Evaluation
     """The uniformly random policy (score 0)."""
 
     def j(self, evaluation: Evaluation) -> float:
-        """J(pi): a policy's mean true discounted return under w* on these scenarios."""
-        return float(evaluation.returns(self.weights).mean())
+        """J(pi): a policy's mean true discounted return under r* on these scenarios."""
+        return float(evaluation.returns(self.reward).mean())
 
     @property
     def j_expert(self) -> float:
@@ -58,7 +58,7 @@ class Reference(NamedTuple):
 
 def reference(
     expert: Agent | Mixture,
-    weights: np.ndarray,
+    reward: StateReward | np.ndarray,
     params: SimParams,
     *,
     episodes: int,
@@ -67,9 +67,8 @@ def reference(
 ) -> Reference:
     """Evaluate the expert and the random policy on the held-out scenarios of `seed`; UserError if
     the expert does not beat the random policy (then no score is defined)."""
-    w = check_weights(np.asarray(weights), params, source="reward weights").astype(np.float64)
     ref = Reference(
-        weights=w,
+        reward=as_reward(reward, params, source="reward weights"),
         expert=evaluate(expert, params, episodes=episodes, seed=seed, gamma=gamma),
         random=evaluate(random_policy, params, episodes=episodes, seed=seed, gamma=gamma),
     )
@@ -118,7 +117,7 @@ def score(agent: Evaluation, ref: Reference, *, n_bootstrap: int = 2000, seed: i
     j_a, j_e, j_r = ref.j(agent), ref.j_expert, ref.j_random
     value = normalised_score(j_agent=j_a, j_expert=j_e, j_random=j_r)
     idx = np.random.default_rng(seed).integers(0, n, size=(n_bootstrap, n))
-    a, e, r = (x.returns(ref.weights)[idx].mean(axis=1) for x in (agent, ref.expert, ref.random))
+    a, e, r = (x.returns(ref.reward)[idx].mean(axis=1) for x in (agent, ref.expert, ref.random))
     denom = e - r
     # A resample where the expert does not beat the random policy has no score; such resamples are
     # vanishingly rare unless the reference itself is too noisy, which the interval then shows as NaN.

@@ -46,7 +46,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from irldrive.eval.epic import coverage_states, linear_epic
+from irldrive.eval.epic import coverage_states, reward_epic
 from irldrive.eval.evaluation import Evaluation
 from irldrive.eval.rollouts import Agent, Mixture
 from irldrive.experiment import ExperimentConfig
@@ -66,8 +66,8 @@ from irldrive.groundtruth.experts import expert_dir
 from irldrive.groundtruth.score import Reference, mean_ci95, score
 from irldrive.groundtruth.settings import BenchmarkConfig
 from irldrive.io import atomic_write_text
-from irldrive.irl.core import unit_reward
 from irldrive.irl.loop import irl_method, rl_step_dqn
+from irldrive.rewards import StateReward
 from irldrive.rl.checkpoint import load_q_network
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.network import QNetwork
@@ -142,7 +142,7 @@ class Transfer:
         self,
         *,
         reward_name: str,
-        weights: np.ndarray,
+        reward: StateReward | np.ndarray,
         config: ExperimentConfig,
         bench: BenchmarkConfig,
         worlds: Sequence[World],
@@ -152,13 +152,13 @@ class Transfer:
     ) -> None:
         self.source = Benchmark(
             reward_name=reward_name,
-            weights=weights,
+            reward=reward,
             config=config,
             bench=bench,
             out=out,
             expert_cache=expert_cache,
         )
-        self.reward_name, self.weights = reward_name, self.source.weights
+        self.reward_name, self.reward = reward_name, self.source.reward
         self.config, self.bench, self.out = config, bench, Path(out)
         self.worlds = {w.name: w for w in worlds}
         self.demos = demos
@@ -201,7 +201,7 @@ class Transfer:
 
         if world not in self._experts:
             self._experts[world] = experts.optimal_expert(
-                self.weights,
+                self.reward,
                 self.worlds[world].params,
                 self.bench.expert,
                 self.source.expert_cache,
@@ -215,7 +215,7 @@ class Transfer:
         """Wall time (s) the cached expert of `world` took to train (its sessions' sum), if recorded."""
         folder = expert_dir(
             self.source.expert_cache,
-            self.weights,
+            self.reward,
             self.worlds[world].params,
             self.bench.expert,
             self.bench.expert_selection,
@@ -269,11 +269,12 @@ class Transfer:
         if done is not None:
             return done
         ref = self.reference(cell.world)
-        reward: np.ndarray | None = None
+        reward: StateReward | None = None
         extra: dict[str, Any] = {}
         if cell.method == TRUE_REWARD:
             agent: Agent | Mixture
-            agent, seconds = self._retrain(cell, self.weights, say)
+            truth = experts.training_reward(self.reward, self.worlds[cell.world].params)
+            agent, seconds = self._retrain(cell, truth, say)
             extra["retrain_seconds"] = seconds
         else:
             learned = self.learned(cell.method, cell.seed, say)
@@ -290,7 +291,7 @@ class Transfer:
         epic = None
         if reward is not None:
             states = coverage_states([ref.expert.first_batch, ref.random.first_batch, evaluation.first_batch])
-            epic = linear_epic(reward, self.weights, states, self.config.sim.n_bins)
+            epic = reward_epic(reward, self.reward, states)
         result: dict[str, Any] = {
             "method": cell.method,
             "policy": cell.policy,
@@ -312,8 +313,8 @@ class Transfer:
         atomic_write_text(folder / RESULT_FILE, json.dumps(finite(result), indent=1) + "\n")
         return result
 
-    def _retrain(self, cell: Cell, reward: np.ndarray, say: Callable[[str], None]) -> tuple[QNetwork, float]:
-        """A fresh DQN on `reward` in the cell's world (read back when trained before; a killed session
+    def _retrain(self, cell: Cell, reward: StateReward, say: Callable[[str], None]) -> tuple[QNetwork, float]:
+        """A fresh DQN on `reward` (as the RL step saw it: a linear one of unit norm) in the cell's world (read back when trained before; a killed session
         resumes from its checkpoint); (network, wall seconds of this call's training)."""
         rl_dir = self.cell_dir(cell) / "rl"
         if (rl_dir / Q_NETWORK_FILE).exists():
@@ -324,7 +325,7 @@ class Transfer:
         t0 = time.perf_counter()
         result = train(
             dqn,
-            unit_reward(np.asarray(reward, np.float64)),
+            reward,
             self.worlds[cell.world].params,
             out_dir=rl_dir,
             resume=killed,

@@ -2,9 +2,12 @@
 
     mu(0) <- estimate_mu(pi(0), 0);  w(1), t(1) <- method.update(mu_E, [mu(0)])
     for i = 1 .. iterations, while t(i) > epsilon:
-        pi(i) <- rl_step(i, w(i) / ||w(i)||)          the RL step sees the direction only (||w|| <= 1)
+        pi(i) <- rl_step(i, method.reward(w(i)))      linear: w(i) / ||w(i)|| · phi (||w|| <= 1)
         mu(i), its standard error, collision rate <- estimate_mu(pi(i), i)
         w(i+1), t(i+1) <- method.update(mu_E, mu(0..i))
+
+A method that `uses_states` also gets the states behind the mus: the expert's (`expert_visits`)
+and each policy's (the estimator's `Estimate.visits`), kept in the history.
 
 The RL step and the mu estimator are functions, a policy any object they agree on: no files and no
 JAX here. `irldrive.irl.loop` runs it with irldrive's DQN, in memory or in a resumable run folder.
@@ -15,29 +18,44 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
-from typing import Generic, TypeVar
+from typing import TYPE_CHECKING, Generic, NamedTuple, TypeVar
 
 import numpy as np
 
+from irldrive.data.visits import Visits
 from irldrive.errors import UserError
 from irldrive.io import atomic_save_npz
-from irldrive.irl.methods.base import IRLMethod
+from irldrive.irl.methods.base import IRLMethod, StateEvidence, unit_reward
+
+if TYPE_CHECKING:  # the core runs without JAX: rewards are whatever the method and RL step agree on
+    from irldrive.rewards import StateReward
 
 P = TypeVar("P")
 """A policy: whatever the RL step returns and the mu estimator rolls out."""
 
-RLStep = Callable[[int, np.ndarray], P]
-"""(i, w) -> pi(i): a policy for the reward w·phi, w (d,) of unit norm."""
-MuEstimator = Callable[[P, int], tuple[np.ndarray, np.ndarray, float]]
-"""(policy, i) -> (mu (d,), its standard error (d,), the share of its rollouts that collided)."""
+RLStep = Callable[[int, "StateReward"], P]
+"""(i, reward) -> pi(i): a policy for the reward (a linear method's: w·phi, w (d,) of unit norm)."""
 
 
-def unit_reward(w: np.ndarray) -> np.ndarray:
-    """(d,) float32 w scaled to ||w||_2 = 1 (the paper's constraint ||w|| <= 1): the optimal policy
-    depends only on the direction of w. A zero w stays zero."""
-    n = float(np.linalg.norm(w))
-    return (w / n if n > 0 else w).astype(np.float32)
+class Estimate(NamedTuple):
+    """What the mu estimator says of a policy."""
+
+    mu: np.ndarray
+    """(d,) its feature expectations."""
+    stderr: np.ndarray
+    """(d,) their standard error."""
+    collision_rate: float
+    """The share of its rollouts that collided."""
+    visits: Visits | None = None
+    """The states of its rollouts (needed by a method that `uses_states`)."""
+
+
+MuEstimator = Callable[[P, int], Estimate | tuple[np.ndarray, np.ndarray, float]]
+"""(policy, i) -> its Estimate (or the tuple (mu, stderr, collision rate))."""
+
+__all__ = ["Estimate", "IRLHistory", "IRLResult", "apprenticeship_learning", "final_policy", "unit_reward"]
 
 
 @dataclasses.dataclass
@@ -60,6 +78,8 @@ class IRLHistory:
     """Wall time of each iteration (s; iteration 0: estimating mu(0))."""
     collision_rates: list[float]
     """Share of the mu rollouts of pi(i) that ended in a collision."""
+    visits: list[Visits] = dataclasses.field(default_factory=list)
+    """pi(0..k-1)'s states, kept only for a method that `uses_states` (else empty)."""
 
     @property
     def done(self) -> int:
@@ -80,6 +100,8 @@ class IRLHistory:
                 "method_state": np.full_like(self.mu_expert, np.nan) if state is None else state,
                 "seconds": np.asarray(self.seconds),
                 "collision_rates": np.asarray(self.collision_rates),
+                **{f"visit_bins_{i:02d}": v.bins for i, v in enumerate(self.visits)},
+                **{f"visit_weights_{i:02d}": v.weights for i, v in enumerate(self.visits)},
             },
         )
 
@@ -99,6 +121,10 @@ class IRLHistory:
                 method_state=None if np.all(np.isnan(state)) else state,
                 seconds=[float(s) for s in d["seconds"]],
                 collision_rates=[float(c) for c in d["collision_rates"]],
+                visits=[
+                    Visits(d[f"visit_bins_{i:02d}"], d[f"visit_weights_{i:02d}"])
+                    for i in range(sum(k.startswith("visit_bins_") for k in d))
+                ],
             )
         except (OSError, KeyError, ValueError) as e:
             raise UserError(f"{path}: not a readable IRL state ({e})") from None
@@ -131,39 +157,47 @@ def apprenticeship_learning(
     initial_policy: P | None = None,
     history: IRLHistory | None = None,
     on_iteration: Callable[[IRLHistory], None] | None = None,
+    expert_visits: Visits | None = None,
     log: Callable[[str], None] = print,
 ) -> IRLResult[P]:
     """Run the loop (module docstring) until `iterations` RL steps are done or t <= epsilon.
 
     mu_expert: (d,) the demonstrations' feature expectations, as estimate_mu computes the policies'.
+    expert_visits: the demonstrations' states, required by a method that `uses_states`.
     initial_policy: pi(0), needed unless `history` is given; history: continue that loop (e.g. one
     read back from a file; it is extended in place) instead of starting one. on_iteration(history):
     called once each iteration (0 included) is in the history, e.g. to save it.
     """
     mu_e = np.asarray(mu_expert, np.float64)
+    if method.uses_states and expert_visits is None:
+        raise ValueError(f"the {method.label} method learns from states: pass expert_visits")
+    record = partial(_record, method=method, expert_visits=expert_visits)
     policies: dict[int, P] = {}
     if history is None:
         if initial_policy is None:
             raise ValueError("apprenticeship_learning needs initial_policy (pi(0)) or a history")
         t0 = time.perf_counter()
-        mu0, se0, crash0 = estimate_mu(initial_policy, 0)
+        estimate0 = Estimate(*estimate_mu(initial_policy, 0))
         history = IRLHistory(
             mu_expert=mu_e, mus=[], mu_ses=[], ws=[], ts=[], method_state=None, seconds=[], collision_rates=[]
         )
-        _record(history, method, mu0, se0, crash0, started=t0)
+        record(history, estimate0, started=t0)
         policies[0] = initial_policy
         if on_iteration is not None:
             on_iteration(history)
-        log(f"iteration 0: initial policy, t = {history.ts[0]:.4f}, collisions {crash0:.0%}")
+        log(
+            f"iteration 0: initial policy, t = {history.ts[0]:.4f}, collisions {estimate0.collision_rate:.0%}"
+        )
     elif not np.array_equal(history.mu_expert, mu_e):
         raise ValueError("history: it was started from another mu_expert")
 
     while history.done < iterations and history.ts[-1] > epsilon:
         i = history.done + 1
         t0 = time.perf_counter()
-        policy = rl_step(i, unit_reward(history.ws[-1]))
-        mu, se, crash = estimate_mu(policy, i)
-        _record(history, method, mu, se, crash, started=t0)
+        policy = rl_step(i, method.reward(history.ws[-1]))
+        estimate = Estimate(*estimate_mu(policy, i))
+        mu, crash = estimate.mu, estimate.collision_rate
+        record(history, estimate, started=t0)
         policies[i] = policy
         if on_iteration is not None:
             on_iteration(history)
@@ -177,13 +211,27 @@ def apprenticeship_learning(
 
 
 def _record(
-    history: IRLHistory, method: IRLMethod, mu: np.ndarray, se: np.ndarray, crash: float, *, started: float
+    history: IRLHistory,
+    estimate: Estimate,
+    *,
+    method: IRLMethod,
+    expert_visits: Visits | None,
+    started: float,
 ) -> None:
-    """Append pi(i)'s mu, the method's next update and the iteration's time since `started`."""
-    history.mus.append(np.asarray(mu, np.float64))
-    history.mu_ses.append(np.asarray(se, np.float64))
-    history.collision_rates.append(float(crash))
-    update = method.update(mu_expert=history.mu_expert, mus=history.mus, state=history.method_state)
+    """Append pi(i)'s mu (and states, for a method that uses them), the method's next update and the
+    iteration's time since `started`."""
+    history.mus.append(np.asarray(estimate.mu, np.float64))
+    history.mu_ses.append(np.asarray(estimate.stderr, np.float64))
+    history.collision_rates.append(float(estimate.collision_rate))
+    evidence = None
+    if method.uses_states:
+        if estimate.visits is None or expert_visits is None:
+            raise ValueError(f"the {method.label} method learns from states: the mu estimator gave none")
+        history.visits.append(estimate.visits)
+        evidence = StateEvidence(expert=expert_visits, policies=history.visits)
+    update = method.update(
+        mu_expert=history.mu_expert, mus=history.mus, state=history.method_state, visits=evidence
+    )
     history.ws.append(np.asarray(update.w, np.float64))
     history.ts.append(float(update.t))
     history.method_state = update.state

@@ -1,4 +1,5 @@
-"""mu_E: the expert's feature expectations from demonstrations, checked against the config."""
+"""mu_E: the expert's feature expectations from demonstrations, checked against the config (and
+their states, for a method that learns from states)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import numpy as np
 
 from irldrive.data.feature_expectations import feature_expectations
 from irldrive.data.trajectories import Trajectories
+from irldrive.data.visits import Visits, visits_from_trajectories
 from irldrive.errors import UserError
 from irldrive.experiment import ExperimentConfig
 
@@ -35,3 +37,8 @@ def expert_feature_expectations(path: Path | str, config: ExperimentConfig) -> n
     if not Path(path).exists():
         raise UserError(f"{path}: no such demonstrations file (make one with `irldrive demos`)")
     return demonstrations_mu(Trajectories.load(path), config, source=str(path))
+
+
+def expert_visits(path: Path | str, config: ExperimentConfig) -> Visits:
+    """The states of the demonstrations file `path`, weighted by dqn.gamma (`irldrive.data.visits`)."""
+    return visits_from_trajectories(Trajectories.load(path), gamma=config.dqn.gamma)

@@ -12,8 +12,11 @@ import jax
 import numpy as np
 
 from irldrive.data.feature_expectations import feature_expectations_from_batch
+from irldrive.data.visits import visits_from_batch
 from irldrive.errors import UserError
 from irldrive.eval.rollouts import rollout_greedy
+from irldrive.irl.core import Estimate
+from irldrive.rewards import StateReward
 from irldrive.rl.checkpoint import load_checkpoint
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.dqn import TrainState, init_train_state
@@ -25,8 +28,8 @@ from irldrive.sim.scenarios import random_scenarios
 
 
 class DQNStep:
-    """RL step i as one DQN session of `dqn.total_steps` env steps on r = w·phi; pi(i) is the
-    session's Q-network (greedy).
+    """RL step i as one DQN session of `dqn.total_steps` env steps on the step's reward (w·phi for a
+    linear method); pi(i) is the session's Q-network (greedy).
 
     warm_start: session i > 1 continues session i-1's learner (networks, optimizer, replay, roads:
     "update the DQN", the paper's step 5); otherwise each starts afresh from dqn.seed.
@@ -53,10 +56,10 @@ class DQNStep:
         """pi(0): the random network a fresh session 1 starts from (dqn.seed)."""
         return init_train_state(self.dqn, self.params).online
 
-    def __call__(self, i: int, w: np.ndarray) -> QNetwork:
+    def __call__(self, i: int, w: StateReward) -> QNetwork:
         folder = None if self.session_dir is None else Path(self.session_dir(i))
         iterations = self.dqn.total_steps // self.dqn.n_envs
-        self.log(f"iteration {i}: training the DQN on r = w({i})·phi for {iterations} DQN iterations")
+        self.log(f"iteration {i}: training the DQN on reward {i} for {iterations} DQN iterations")
         if folder is not None and (folder / CHECKPOINT_DIR / CHECKPOINT_FILE).exists():
             # killed part-way: continue its own session exactly
             result = train(self.dqn, w, self.params, out_dir=folder, resume=True, progress=self.progress)
@@ -85,17 +88,20 @@ class DQNStep:
 @dataclasses.dataclass(frozen=True)
 class RolloutMu:
     """mu(pi(i)) of a Q-network from `episodes` greedy rollouts on random roads seeded by (seed, i):
-    (mu (d,), its standard error (d,), the share of rollouts that collided), float64."""
+    an Estimate of mu (d,), its standard error (d,) (float64), the share of rollouts that collided
+    and, with keep_states, the rollouts' states."""
 
     params: SimParams
     episodes: int
     seed: int
     gamma: float
+    keep_states: bool = False
 
-    def __call__(self, q: QNetwork, i: int) -> tuple[np.ndarray, np.ndarray, float]:
+    def __call__(self, q: QNetwork, i: int) -> Estimate:
         k_init, k_run = jax.random.split(jax.random.fold_in(jax.random.key(self.seed), 1000 + i))
         initial = random_scenarios(k_init, self.episodes, self.params)
         batch = rollout_greedy(q, k_run, initial, self.params)
         mu, se = feature_expectations_from_batch(batch, gamma=self.gamma, n_bins=self.params.n_bins)
         crash = float(np.mean(np.asarray(batch.collision)))
-        return np.asarray(mu, np.float64), np.asarray(se, np.float64), crash
+        visits = visits_from_batch(batch, gamma=self.gamma) if self.keep_states else None
+        return Estimate(np.asarray(mu, np.float64), np.asarray(se, np.float64), crash, visits)

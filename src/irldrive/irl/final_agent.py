@@ -21,9 +21,10 @@ from irldrive.errors import UserError
 from irldrive.experiment import ExperimentConfig
 from irldrive.io import atomic_write_bytes
 from irldrive.irl.loop import IRLHistory, final_choice, load_iteration_network
+from irldrive.rewards import StateReward, load_reward, reward_vector
 from irldrive.rl.checkpoint import load_q_network
 from irldrive.rl.network import QNetwork
-from irldrive.runfiles import CONFIG_FILE, Q_NETWORK_FILE, WEIGHTS_FILE, final_dir, irl_dir, iteration_dir
+from irldrive.runfiles import CONFIG_FILE, Q_NETWORK_FILE, final_dir, irl_dir, iteration_dir, reward_file
 
 Agent = list[tuple[QNetwork, float]]
 """A policy as its component networks with their probabilities (one network, or a mixture)."""
@@ -38,8 +39,9 @@ def final_iteration(config: ExperimentConfig, history: IRLHistory) -> int:
 
 
 def final_weights_file(run: Path | str, i: int) -> Path:
-    """The unit reward w(i) of RL step i of a run (the loop writes it before the step trains)."""
-    return iteration_dir(irl_dir(run), i) / WEIGHTS_FILE
+    """The reward file of RL step i of a run (a linear method's unit w(i) in weights.npy; the loop
+    writes it before the step trains)."""
+    return reward_file(iteration_dir(irl_dir(run), i))
 
 
 def train_final_agent(
@@ -55,19 +57,21 @@ def train_final_agent(
     i = final_iteration(config, history)
     folder = final_dir(run)
     weights_file = final_weights_file(run, i)
-    w = np.load(weights_file)
+    w = load_reward(weights_file, config.sim)
     if (folder / CONFIG_FILE).exists():
         dqn, sim, stored, _ = read_run(folder)
-        if dqn != config.final.dqn or sim != config.sim or not np.array_equal(stored, w.astype(np.float32)):
+        if (
+            dqn != config.final.dqn
+            or sim != config.sim
+            or not np.array_equal(reward_vector(stored), reward_vector(w))
+        ):
             raise UserError(
                 f"{folder}: holds a final agent of another config or reward; delete it to retrain"
             )
     else:
         start_run(folder, config.final.dqn, config.sim, w, source=weights_file.relative_to(run).as_posix())
     if not (folder / Q_NETWORK_FILE).exists():  # written last: the run is finished
-        log(
-            f"final agent: a DQN on r = w({i})·phi for {config.final.dqn.total_steps:,} env steps in {folder}"
-        )
+        log(f"final agent: a DQN on reward {i} for {config.final.dqn.total_steps:,} env steps in {folder}")
         train_run(folder, progress=progress, eval_episodes=0, log=log)
     atomic_write_bytes(Path(run) / Q_NETWORK_FILE, (folder / Q_NETWORK_FILE).read_bytes())
     return load_q_network(folder / Q_NETWORK_FILE)[0]
@@ -75,15 +79,15 @@ def train_final_agent(
 
 def own_reward(
     config: ExperimentConfig, history: IRLHistory, run: Path | str
-) -> tuple[int, np.ndarray] | None:
-    """(i, w(i)): the reward weights the evaluated agent and the loop's final policy were trained on
-    (unit norm), when that policy is a single iteration's; None for a mixture, whose components each
-    had their own."""
+) -> tuple[int, StateReward] | None:
+    """(i, reward i): the reward the evaluated agent and the loop's final policy were trained on
+    (a linear one of unit norm), when that policy is a single iteration's; None for a mixture, whose
+    components each had their own."""
     choice = final_choice(config, history)
     if len(choice) != 1:
         return None
     i = next(iter(choice))
-    return i, np.load(final_weights_file(run, i))
+    return i, load_reward(final_weights_file(run, i), config.sim)
 
 
 def loop_agent(config: ExperimentConfig, history: IRLHistory, run: Path | str) -> Agent:

@@ -4,7 +4,8 @@ from an ExperimentConfig, in memory (`irl_in_memory`) or in a resumable run fold
 Run folder layout (under `out`), each file written as soon as it exists:
     irl_state.npz          mu_E, every mu(i), its standard error, w(i), t(i), the method's state, seconds
     metrics.jsonl          one JSON record per IRL iteration
-    iterations/NN/         weights.npy (the unit reward of RL step NN), rl/ (its DQN session: metrics.jsonl,
+    iterations/NN/         the reward of RL step NN (a linear method's unit w in weights.npy, a reward
+                           network in reward_net.npz), rl/ (its DQN session: metrics.jsonl,
                            checkpoints/, q_network.npz); iteration 00 holds pi(0)'s q_network.npz
     q_network.npz          the final policy's network (so `irldrive play/render` accept the run)
 `resume=True` continues a killed run: finished iterations are read back, an interrupted RL step
@@ -21,22 +22,28 @@ from typing import Any
 
 import numpy as np
 
+from irldrive.data.visits import Visits
 from irldrive.errors import UserError
 from irldrive.experiment import ExperimentConfig
-from irldrive.io import atomic_save_npy, atomic_write_text
+from irldrive.io import atomic_write_text
 from irldrive.irl.core import IRLHistory, IRLResult, apprenticeship_learning, final_policy
 from irldrive.irl.dqn_step import DQNStep, RolloutMu
 from irldrive.irl.methods import IRLMethod, IRLProblem, get_method
+from irldrive.rewards import StateReward, save_reward
 from irldrive.rl.checkpoint import load_q_network, save_q_network
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.network import QNetwork
-from irldrive.runfiles import METRICS_FILE, Q_NETWORK_FILE, STATE_FILE, WEIGHTS_FILE, iteration_dir
+from irldrive.runfiles import METRICS_FILE, Q_NETWORK_FILE, STATE_FILE, iteration_dir
 
 
 def irl_method(config: ExperimentConfig) -> IRLMethod:
     """The config's IRL method (`irl.method`), set up for its loop."""
     problem = IRLProblem(
-        iterations=config.irl.iterations, gamma=config.dqn.gamma, n_sensors=config.sim.n_sensors
+        iterations=config.irl.iterations,
+        gamma=config.dqn.gamma,
+        n_sensors=config.sim.n_sensors,
+        n_bins=config.sim.n_bins,
+        seed=config.irl.seed,
     )
     return get_method(config.irl.method, problem)
 
@@ -49,12 +56,14 @@ def rl_step_dqn(config: ExperimentConfig) -> DQNConfig:
 
 
 def rollout_mu(config: ExperimentConfig) -> RolloutMu:
-    """The loop's mu estimator: `irl.mu_episodes` greedy rollouts per policy, seeded by irl.seed."""
+    """The loop's mu estimator: `irl.mu_episodes` greedy rollouts per policy, seeded by irl.seed
+    (keeping their states for a method that uses them)."""
     return RolloutMu(
         config.sim,
         episodes=config.irl.mu_episodes,
         seed=config.irl.seed,
         gamma=config.dqn.gamma,
+        keep_states=irl_method(config).uses_states,
     )
 
 
@@ -67,11 +76,13 @@ def irl_in_memory(
     config: ExperimentConfig,
     mu_expert: np.ndarray,
     *,
+    expert_visits: Visits | None = None,
     progress: bool = False,
     log: Callable[[str], None] = print,
 ) -> IRLResult[QNetwork]:
     """The loop on mu_E (d,) with the config's method and DQN, writing nothing; the result holds every
-    pi(i) as a Q-network (`final_choice(config, result.history)` says which the loop returns)."""
+    pi(i) as a Q-network (`final_choice(config, result.history)` says which the loop returns).
+    expert_visits: the demonstrations' states, for a method that uses them."""
     step = DQNStep(
         rl_step_dqn(config), config.sim, warm_start=config.irl.warm_start, progress=progress, log=log
     )
@@ -83,6 +94,7 @@ def irl_in_memory(
         iterations=config.irl.iterations,
         epsilon=config.irl.epsilon,
         initial_policy=step.initial_policy(),
+        expert_visits=expert_visits,
         log=log,
     )
 
@@ -92,12 +104,14 @@ def run_irl(
     mu_expert: np.ndarray,
     out: Path | str,
     *,
+    expert_visits: Visits | None = None,
     resume: bool = False,
     progress: bool = True,
     log: Callable[[str], None] = print,
 ) -> IRLHistory:
     """Run (or with `resume` continue) the loop in run folder `out` (module docstring); returns the
-    history. resume=True on a folder without a state file starts afresh."""
+    history. resume=True on a folder without a state file starts afresh. expert_visits: the
+    demonstrations' states, for a method that uses them."""
     out = Path(out)
     dqn, params = rl_step_dqn(config), config.sim
     state_path = out / STATE_FILE
@@ -125,9 +139,9 @@ def run_irl(
         save_q_network(iteration_dir(out, 0) / Q_NETWORK_FILE, initial, config=dqn, params=params)
         (out / METRICS_FILE).unlink(missing_ok=True)
 
-    def rl_step(i: int, w: np.ndarray) -> QNetwork:
-        atomic_save_npy(iteration_dir(out, i) / WEIGHTS_FILE, w)
-        return step(i, w)
+    def rl_step(i: int, reward: StateReward) -> QNetwork:
+        save_reward(iteration_dir(out, i), reward)
+        return step(i, reward)
 
     def save(h: IRLHistory) -> None:
         h.save(state_path)
@@ -143,6 +157,7 @@ def run_irl(
         initial_policy=initial,
         history=history,
         on_iteration=save,
+        expert_visits=expert_visits,
         log=log,
     ).history
     choice = final_choice(config, history)
@@ -168,8 +183,11 @@ def _iteration_record(history: IRLHistory, i: int) -> dict[str, Any]:
         "gap_max": float(np.max(np.abs(history.mu_expert - mu))),
         "collision_rate": history.collision_rates[i],
         "seconds": history.seconds[i],
-        "w_next": [round(float(v), 6) for v in history.ws[i]],
         "mu": [round(float(v), 6) for v in mu],
+        # a linear method's next weights (a reward network's parameters are in irl_state.npz only)
+        **(
+            {"w_next": [round(float(v), 6) for v in history.ws[i]]} if history.ws[i].shape == mu.shape else {}
+        ),
     }
 
 

@@ -1,7 +1,7 @@
 """Checkpoints and saved Q-networks: one `.npz` each (arrays + a JSON header), written atomically.
 
 A checkpoint holds every leaf of the TrainState (networks, optimizer state, replay, roads, RNG key,
-counters) and of the session's Selection (`irldrive.rl.selection`), the reward weights and the
+counters) and of the session's Selection (`irldrive.rl.selection`), the reward (its leaves) and the
 configs, so `--resume` continues the session bit for bit. A saved Q-network
 holds the online network's leaves and what is needed to rebuild it (layer sizes, simulator params).
 Loading checks every leaf's shape against the network the config describes: a file of another network

@@ -1,4 +1,4 @@
-"""Deep Q-learning on the reward r = w·phi(s'), read top to bottom (in the manner of CleanRL's dqn.py).
+"""Deep Q-learning on a reward r(s') (the paper's w·phi(s') or any `StateReward`), read top to bottom (in the manner of CleanRL's dqn.py).
 
 One *vector step* of a session steps all n_envs roads once, inside the compiled chunk:
 
@@ -10,13 +10,14 @@ One *vector step* of a session steps all n_envs roads once, inside the compiled 
    take one optax step (gradient clipping, Adam) on their Huber loss, give the drawn rows their new
    priorities, and update the target network every target_update_interval updates.
 
-The reward of (s, a, s') is w·phi(s'), the features of the state *reached*, computed when a minibatch
-is drawn. Summed along an episode s_0 .. s_T it is sum_{t>=1} gamma^(t-1) w·phi(s_t): the paper's
+The reward of (s, a, s') is r(s') (w·phi(s') for the paper's linear reward), of the state *reached*,
+computed when a minibatch is drawn. Summed along an episode s_0 .. s_T it is sum_{t>=1} gamma^(t-1) w·phi(s_t): the paper's
 w·mu less the term of s_0 (which no action changes), over gamma, so the learner maximises what the
 IRL's feature expectations measure (`irldrive.data.feature_expectations`).
 
-The reward weights and the session's budget are *array arguments* of the compiled chunk
-(`chunk_function`), so one compilation serves every IRL iteration and every budget (`TRACE_COUNTS`
+The reward (a pytree of arrays: `irldrive.rewards.StateReward`) and the session's budget are
+*arguments* of the compiled chunk (`chunk_function`), so one compilation serves every IRL iteration
+and every budget (`TRACE_COUNTS`
 counts the traces). Vector step i draws its randomness from fold_in(state.key, i): how a session is
 cut into chunks, or killed and resumed between them, never changes what it computes.
 """
@@ -33,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from irldrive.rewards import linear_reward
+from irldrive.rewards import StateReward
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.network import N_ACTIONS, QNetwork, init_q_network
 from irldrive.rl.replay import (
@@ -194,13 +195,13 @@ def sample(
 
 
 def n_step_target(
-    online: QNetwork, target: QNetwork, batch: Batch, weights: jax.Array, config: DQNConfig
+    online: QNetwork, target: QNetwork, batch: Batch, reward: StateReward, config: DQNConfig
 ) -> jax.Array:
     """(B,) y = sum_{k<m} gamma^k r_{t+k} + gamma^m V(s_{t+m}), where the window of m <= n steps stops
     at the episode's end and V is 0 after a collision (a time limit bootstraps: its s' is the true state
     reached). V(s') = max_a Q_target(s', a), or with double_dqn Q_target(s', argmax_a Q_online(s', a)).
     n = 1 is the one-step target r + gamma (1 - terminated) V(s')."""
-    rewards = linear_reward(weights, batch.next_bins, online.n_bins)  # (B, n): r_{t+k} = w·phi(s_{t+k+1})
+    rewards = reward(batch.next_bins)  # (B, n): r_{t+k} = r(s_{t+k+1})
     done = batch.done.astype(jnp.int32)
     alive = (jnp.cumsum(done, axis=1) - done == 0).astype(jnp.float32)  # step k is s_t's episode
     m = jnp.sum(alive, axis=1)  # steps taken, 1 .. n
@@ -234,12 +235,12 @@ def loss_fn(
     online: QNetwork,
     target: QNetwork,
     batch: Batch,
-    weights: jax.Array,
+    reward: StateReward,
     importance: jax.Array,
     config: DQNConfig,
 ) -> tuple[jax.Array, LossInfo]:
     """Mean over the rows of importance x Huber(Q_online(s, a) - y), the target y held constant."""
-    y = jax.lax.stop_gradient(n_step_target(online, target, batch, weights, config))
+    y = jax.lax.stop_gradient(n_step_target(online, target, batch, reward, config))
     q = jnp.take_along_axis(online.q_values_from_bins(batch.bins), batch.actions[:, None], axis=-1)[:, 0]
     loss = jnp.mean(importance * optax.huber_loss(q, y, delta=config.huber_delta))
     return loss, LossInfo(loss=loss, q_mean=jnp.mean(q), td_error=y - q)
@@ -250,12 +251,12 @@ def update(
     target: QNetwork,
     opt_state: optax.OptState,
     batch: Batch,
-    weights: jax.Array,
+    reward: StateReward,
     importance: jax.Array,
     config: DQNConfig,
 ) -> tuple[QNetwork, optax.OptState, LossInfo]:
     """One gradient step of the online network on one minibatch."""
-    grads, info = jax.grad(loss_fn, has_aux=True)(online, target, batch, weights, importance, config)
+    grads, info = jax.grad(loss_fn, has_aux=True)(online, target, batch, reward, importance, config)
     updates, opt_state = optimizer(config).update(grads, opt_state, online)
     return optax.apply_updates(online, updates), opt_state, info
 
@@ -281,12 +282,12 @@ class Learner(NamedTuple):
 
 
 def gradient_step(
-    learner: Learner, key: jax.Array, replay: Replay, weights: jax.Array, beta: jax.Array, config: DQNConfig
+    learner: Learner, key: jax.Array, replay: Replay, reward: StateReward, beta: jax.Array, config: DQNConfig
 ) -> tuple[Learner, LossInfo]:
     """Sample, update, re-prioritise the rows drawn, and update the target network when it is due."""
     rows, batch, importance = sample(replay, learner.priorities, key, beta, config)
     online, opt_state, info = update(
-        learner.online, learner.target, learner.opt_state, batch, weights, importance, config
+        learner.online, learner.target, learner.opt_state, batch, reward, importance, config
     )
     priorities = learner.priorities
     if config.prioritized_replay:
@@ -324,7 +325,7 @@ class ChunkMetrics(NamedTuple):
 
 
 def vector_step(
-    state: TrainState, weights: jax.Array, budget: jax.Array, config: DQNConfig, params: SimParams
+    state: TrainState, reward: StateReward, budget: jax.Array, config: DQNConfig, params: SimParams
 ) -> tuple[TrainState, ChunkMetrics]:
     """One vector step of the session (the module docstring); returns its metrics."""
     n = config.n_envs
@@ -364,7 +365,7 @@ def vector_step(
         j: int, carry: tuple[Learner, jax.Array, jax.Array]
     ) -> tuple[Learner, jax.Array, jax.Array]:
         learner, loss_sum, q_sum = carry
-        learner, info = gradient_step(learner, jax.random.fold_in(k_learn, j), replay, weights, beta, config)
+        learner, info = gradient_step(learner, jax.random.fold_in(k_learn, j), replay, reward, beta, config)
         return learner, loss_sum + info.loss, q_sum + info.q_mean
 
     learner = Learner(state.online, state.target, state.opt_state, priorities, state.n_updates)
@@ -376,7 +377,7 @@ def vector_step(
         (learner, jnp.float32(0.0), jnp.float32(0.0)),
     )
 
-    episode_return = state.episode_return + linear_reward(weights, out.bins, params.n_bins)
+    episode_return = state.episode_return + reward(out.bins)
     episode_length = state.episode_length + 1
     new_state = TrainState(
         online=learner.online,
@@ -424,25 +425,25 @@ def _compile_key(config: DQNConfig) -> DQNConfig:
     )
 
 
-ChunkFn = Callable[[TrainState, jax.Array, jax.Array], tuple[TrainState, ChunkMetrics]]
+ChunkFn = Callable[[TrainState, StateReward, jax.Array], tuple[TrainState, ChunkMetrics]]
 
 
 def chunk_function(config: DQNConfig, params: SimParams) -> ChunkFn:
-    """The compiled chunk `(state, weights (n_features,) float32, budget () int32) -> (state, metrics)`:
+    """The compiled chunk `(state, reward (a StateReward), budget () int32) -> (state, metrics)`:
     config.chunk_iterations vector steps in a `lax.scan`, their metrics summed."""
     return _chunk_function(_compile_key(config), params)
 
 
 @functools.lru_cache(maxsize=8)
 def _chunk_function(config: DQNConfig, params: SimParams) -> ChunkFn:
-    def chunk(state: TrainState, weights: jax.Array, budget: jax.Array) -> tuple[TrainState, ChunkMetrics]:
+    def chunk(state: TrainState, reward: StateReward, budget: jax.Array) -> tuple[TrainState, ChunkMetrics]:
         TRACE_COUNTS["chunk"] += 1
 
         def body(
             carry: tuple[TrainState, ChunkMetrics], _: None
         ) -> tuple[tuple[TrainState, ChunkMetrics], None]:
             state, total = carry
-            state, m = vector_step(state, weights, budget, config, params)
+            state, m = vector_step(state, reward, budget, config, params)
             total = jax.tree.map(jnp.add, total, m)._replace(epsilon=m.epsilon)  # the latest, not a sum
             return (state, total), None
 

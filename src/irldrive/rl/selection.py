@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from irldrive.rewards import StateReward
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.network import QNetwork
 from irldrive.sim.params import SimParams
@@ -50,7 +51,7 @@ def start_selection(online: QNetwork) -> Selection:
 def after_chunk(
     selection: Selection,
     online: QNetwork,
-    weights: jax.Array,
+    reward: StateReward,
     config: DQNConfig,
     params: SimParams,
     *,
@@ -80,7 +81,7 @@ def after_chunk(
     for name, network in candidates.items():
         score = greedy_validation(
             network,
-            weights,
+            reward,
             params,
             episodes=config.validation_episodes,
             seed=config.validation_seed,

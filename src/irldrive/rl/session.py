@@ -1,10 +1,11 @@
-"""`train`: one DQN session on the reward w·phi, the Python side of the compiled chunks.
+"""`train`: one DQN session on a reward r(s'), the Python side of the compiled chunks.
 
 A *session* is `config.total_steps` env steps, rounded up to whole chunks of `config.chunk_steps`.
 Python runs the compiled chunk (`irldrive.rl.dqn.chunk_function`) once per chunk and, between
 chunks, updates the session's choice of its result (`irldrive.rl.selection`), streams the metrics,
-advances the progress bar and writes the checkpoint. The reward weights are an array argument of the
-chunk, so the IRL loop's repeated calls (new w, same config) compile nothing new.
+advances the progress bar and writes the checkpoint. The reward (w·phi, or any
+`irldrive.rewards.StateReward`) is an argument of the chunk, so the IRL loop's repeated calls (new
+reward of the same kind, same config) compile nothing new.
 
 For the IRL loop: `train(config, w, params, init=previous.state)` continues the previous learner (its
 networks, optimizer, replay and roads; the replay's transitions are relabelled with the new w, since
@@ -25,7 +26,7 @@ import numpy as np
 
 from irldrive.config import differing_fields
 from irldrive.errors import UserError
-from irldrive.rewards import check_weights
+from irldrive.rewards import StateReward, as_reward, reward_vector
 from irldrive.rl.checkpoint import checkpoint_configs, load_session, save_checkpoint, save_q_network
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.dqn import TrainState, chunk_function, continue_session, init_train_state
@@ -92,7 +93,7 @@ def _config_differences(a: DQNConfig, b: DQNConfig) -> list[str]:
 
 def train(
     config: DQNConfig,
-    weights: np.ndarray | jax.Array,
+    reward: StateReward | np.ndarray | jax.Array,
     params: SimParams | None = None,
     *,
     init: TrainState | QNetwork | None = None,
@@ -102,20 +103,22 @@ def train(
     tensorboard: bool = False,
     on_chunk: Callable[[dict[str, Any]], None] | None = None,
 ) -> TrainResult:
-    """Train a DQN on the reward r = w·phi(s') for one session of config.total_steps env steps.
+    """Train a DQN on the reward r(s') for one session of config.total_steps env steps.
 
-    weights: (n_features,) reward weights (validated: right length, finite).
+    reward: a `StateReward`, or (n_features,) weights w of the linear reward w·phi (validated: right
+      length, finite).
     init: None for a fresh network from config.seed; a QNetwork to start from its parameters (fresh
       optimizer and replay); a TrainState (e.g. `previous.state`) to continue that learner.
     out_dir: if given, writes out_dir/metrics.jsonl, out_dir/checkpoints/latest.npz (every
       config.checkpoint_every chunks, at the end and on Ctrl-C) and out_dir/q_network.npz at the end.
     resume: continue the session checkpointed in out_dir exactly where it stopped (same config and
-      weights required); without it, an out_dir that already holds a checkpoint is refused.
+      reward required); without it, an out_dir that already holds a checkpoint is refused.
     on_chunk: called with each chunk's metrics record (after its checkpoint, if any).
     """
     params = SimParams() if params is None else params
     train_params = config.training_params(params)
-    w = jnp.asarray(check_weights(np.asarray(weights), params, source="reward weights"))
+    r = as_reward(reward, params, source="reward weights")
+    r_vector = reward_vector(r)
     out = None if out_dir is None else Path(out_dir)
     ckpt = None if out is None else out / CHECKPOINT_DIR / CHECKPOINT_FILE
     log = MetricsLog(out, tensorboard=tensorboard)
@@ -132,8 +135,8 @@ def train(
             what = "; ".join(diff) if diff else "the simulator parameters differ"
             raise UserError(f"{ckpt}: cannot resume with another config ({what})")
         state, selection, saved_w = load_session(ckpt, config=config, params=params)
-        if not np.array_equal(saved_w, np.asarray(w)):
-            raise UserError(f"{ckpt}: cannot resume with other reward weights than the run's")
+        if not np.array_equal(saved_w, r_vector):
+            raise UserError(f"{ckpt}: cannot resume with another reward than the run's")
         log.truncate(int(state.step) * config.n_envs)
     else:
         if ckpt is not None and ckpt.exists():
@@ -153,21 +156,19 @@ def train(
 
     def checkpoint(state: TrainState, selection: Selection) -> None:
         if ckpt is not None:
-            save_checkpoint(
-                ckpt, state, selection=selection, weights=np.asarray(w), config=config, params=params
-            )
+            save_checkpoint(ckpt, state, selection=selection, weights=r_vector, config=config, params=params)
 
     n_chunks = 0
     try:
         while int(state.step) < budget:
             t0 = time.perf_counter()
-            new_state, m = chunk(state, w, budget_arr)
+            new_state, m = chunk(state, r, budget_arr)
             jax.block_until_ready(new_state)
             seconds = time.perf_counter() - t0
             new_selection, scores, kept = after_chunk(
                 selection,
                 new_state.online,
-                w,
+                r,
                 config,
                 train_params,
                 step=int(new_state.step),

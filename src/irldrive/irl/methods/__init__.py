@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from irldrive.errors import UserError
+from irldrive.irl.methods.adversarial import Adversarial
 from irldrive.irl.methods.base import FINAL_CHOICES, IRLMethod, IRLProblem, Update
 from irldrive.irl.methods.max_margin import MaxMargin
 from irldrive.irl.methods.mwal import MWAL
@@ -19,6 +20,7 @@ REGISTRY: dict[str, Callable[[IRLProblem], IRLMethod]] = {
     "projection": Projection,
     "max_margin": MaxMargin,
     "mwal": MWAL,
+    "adversarial": Adversarial,
 }
 """Every IRL method by name, in the order tables list them."""
 
@@ -40,6 +42,7 @@ __all__ = [
     "FINAL_CHOICES",
     "MWAL",
     "REGISTRY",
+    "Adversarial",
     "IRLMethod",
     "IRLProblem",
     "MaxMargin",

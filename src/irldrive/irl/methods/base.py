@@ -1,7 +1,8 @@
 """The interface every IRL method implements, and the final-policy rules of the hull methods.
 
-A method turns mu_E and the feature expectations mu(0..i) of the policies found so far into the
-reward weights of the next RL step, and says which policy the loop returns at the end. Every mu is a
+A method turns mu_E and the feature expectations mu(0..i) of the policies found so far (and, if it
+`uses_states`, the states they visited) into the parameters w of the next RL step's reward, says
+what reward those parameters are (`reward`), and which policy the loop returns at the end. Every mu is a
 (d,) float64 vector of (1 - gamma)-normalised discounted feature expectations (d = 208 here); mus[0]
 is the loop's initial (random) policy's, which no final policy includes.
 """
@@ -10,10 +11,23 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple, Protocol
+from typing import TYPE_CHECKING, ClassVar, NamedTuple, Protocol
 
 import numpy as np
 from scipy.optimize import minimize
+
+from irldrive.data.visits import Visits
+
+if TYPE_CHECKING:  # the methods load without JAX; a reward is made only when an RL step asks
+    from irldrive.rewards import StateReward
+
+
+def unit_reward(w: np.ndarray) -> np.ndarray:
+    """(d,) float32 w scaled to ||w||_2 = 1 (the paper's constraint ||w|| <= 1): the optimal policy
+    depends only on the direction of w. A zero w stays zero."""
+    n = float(np.linalg.norm(w))
+    return (w / n if n > 0 else w).astype(np.float32)
+
 
 FINAL_CHOICES = ("last", "closest", "mixture")
 """How a hull method picks its final policy (`irl.final_policy`): the last one (the paper), the one
@@ -30,13 +44,27 @@ class IRLProblem:
     """The discount of every mu."""
     n_sensors: int = 13
     """phi is n_sensors one-hot blocks of equal length (MWAL complements them)."""
+    n_bins: int = 16
+    """The length of each block."""
+    seed: int = 0
+    """The seed of a method's own randomness (the loop's irl.seed)."""
+
+
+class StateEvidence(NamedTuple):
+    """The states behind the mus, for a method that `uses_states`."""
+
+    expert: Visits
+    """The demonstrations' states."""
+    policies: Sequence[Visits]
+    """pi(0..i)'s states (the mu rollouts'), in the order of mus."""
 
 
 class Update(NamedTuple):
     """A method's answer after each mu: the next reward and the distance still to close."""
 
     w: np.ndarray
-    """(d,) float64 reward weights of the next RL step, unscaled (the RL step sees w / ||w||)."""
+    """(k,) float64 parameters of the next RL step's reward (`IRLMethod.reward`): for a linear
+    method the weights (d,), unscaled (the RL step sees w / ||w||)."""
     t: float
     """The margin the loop compares with epsilon (for the hull methods ||w||)."""
     state: np.ndarray | None
@@ -57,8 +85,24 @@ class IRLMethod(Protocol):
         """A short name for tables and figures."""
         ...
 
-    def update(self, *, mu_expert: np.ndarray, mus: Sequence[np.ndarray], state: np.ndarray | None) -> Update:
+    @property
+    def uses_states(self) -> bool:
+        """Whether `update` needs `visits` (the states behind the mus)."""
+        ...
+
+    def update(
+        self,
+        *,
+        mu_expert: np.ndarray,
+        mus: Sequence[np.ndarray],
+        state: np.ndarray | None,
+        visits: StateEvidence | None = None,
+    ) -> Update:
         """The next w and t from mu_E and mu(0..i); state: the previous Update's (None at first)."""
+        ...
+
+    def reward(self, w: np.ndarray) -> StateReward:
+        """The reward an RL step trains on, from an Update's w (a linear method: w / ||w|| · phi)."""
         ...
 
     def final_policy(
@@ -123,7 +167,21 @@ def hull_final_policy(*, mu_expert: np.ndarray, mus: Sequence[np.ndarray], choic
     raise ValueError(f"unknown final policy {choice!r} (known: {', '.join(FINAL_CHOICES)})")
 
 
-class HullFinalPolicy:
+class LinearMethod:
+    """What the linear methods share by inheritance: the reward w / ||w|| · phi, no states."""
+
+    problem: IRLProblem
+    uses_states: ClassVar[bool] = False
+
+    def reward(self, w: np.ndarray) -> StateReward:
+        import jax.numpy as jnp
+
+        from irldrive.rewards import LinearReward
+
+        return LinearReward(weights=jnp.asarray(unit_reward(np.asarray(w))), n_bins=self.problem.n_bins)
+
+
+class HullFinalPolicy(LinearMethod):
     """The final-policy rules of the hull methods (projection, max-margin), shared by inheritance."""
 
     def final_policy(

@@ -16,7 +16,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from irldrive.irl.methods.base import HullFinalPolicy, IRLProblem, Update, nearest_mixture
+from irldrive.irl.methods.base import HullFinalPolicy, IRLProblem, StateEvidence, Update, nearest_mixture
 
 
 def max_margin_update(*, mu_expert: np.ndarray, mus: Sequence[np.ndarray]) -> Update:
@@ -35,5 +35,12 @@ class MaxMargin(HullFinalPolicy):
     name: ClassVar[str] = "max_margin"
     label: ClassVar[str] = "max-margin"
 
-    def update(self, *, mu_expert: np.ndarray, mus: Sequence[np.ndarray], state: np.ndarray | None) -> Update:
+    def update(
+        self,
+        *,
+        mu_expert: np.ndarray,
+        mus: Sequence[np.ndarray],
+        state: np.ndarray | None,
+        visits: StateEvidence | None = None,
+    ) -> Update:
         return max_margin_update(mu_expert=mu_expert, mus=mus)

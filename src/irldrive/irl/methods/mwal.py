@@ -33,7 +33,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from irldrive.irl.methods.base import IRLProblem, Update
+from irldrive.irl.methods.base import IRLProblem, LinearMethod, StateEvidence, Update
 
 
 def mwal_beta(*, n_features: int, n_iterations: int) -> float:
@@ -117,7 +117,7 @@ def game_value(*, mu: np.ndarray, mu_expert: np.ndarray, n_sensors: int) -> floa
 
 
 @dataclass(frozen=True)
-class MWAL:
+class MWAL(LinearMethod):
     """Syed & Schapire's MWAL over (phi, 1 - phi); its final policy is always the uniform mixture of
     its rounds (its guarantee is for that mixture), whatever `choice` says."""
 
@@ -125,7 +125,14 @@ class MWAL:
     name: ClassVar[str] = "mwal"
     label: ClassVar[str] = "MWAL"
 
-    def update(self, *, mu_expert: np.ndarray, mus: Sequence[np.ndarray], state: np.ndarray | None) -> Update:
+    def update(
+        self,
+        *,
+        mu_expert: np.ndarray,
+        mus: Sequence[np.ndarray],
+        state: np.ndarray | None,
+        visits: StateEvidence | None = None,
+    ) -> Update:
         p = self.problem
         return mwal_update(
             mu_expert=mu_expert, mus=mus, gamma=p.gamma, n_iterations=p.iterations, n_sensors=p.n_sensors

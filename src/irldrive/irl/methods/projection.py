@@ -18,7 +18,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from irldrive.irl.methods.base import HullFinalPolicy, IRLProblem, Update
+from irldrive.irl.methods.base import HullFinalPolicy, IRLProblem, StateEvidence, Update
 
 
 def projection_step(*, mu_expert: np.ndarray, mu_bar: np.ndarray, mu_new: np.ndarray) -> np.ndarray:
@@ -51,5 +51,12 @@ class Projection(HullFinalPolicy):
     name: ClassVar[str] = "projection"
     label: ClassVar[str] = "projection"
 
-    def update(self, *, mu_expert: np.ndarray, mus: Sequence[np.ndarray], state: np.ndarray | None) -> Update:
+    def update(
+        self,
+        *,
+        mu_expert: np.ndarray,
+        mus: Sequence[np.ndarray],
+        state: np.ndarray | None,
+        visits: StateEvidence | None = None,
+    ) -> Update:
         return projection_update(mu_expert=mu_expert, mus=mus, mu_bar=state)

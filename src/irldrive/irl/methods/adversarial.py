@@ -1,0 +1,128 @@
+"""Adversarial IRL with a nonlinear, state-only reward: a discriminator between the expert's states
+and the learner's, with irldrive's DQN as the RL step.
+
+After each RL step, a network f(phi(s)) is trained as the logit of a discriminator D = sigmoid(f)
+that tells the demonstrations' states (label 1) from the states of every policy so far, pi(0..i)
+pooled with equal weight (label 0), by the logistic loss
+
+    L(f) = E_{s ~ d_E}[softplus(-f(s))] + E_{s ~ d_mix}[softplus(f(s))],
+
+minimised at f*(s) = log d_E(s) / d_mix(s). The next RL step trains on r(s') = c softplus(f(s')) =
+-c log(1 - D(s')) (`irldrive.reward_net.RewardNet`), c setting its mean over the expert's states to 1.
+
+This is GAIL's discriminator (Ho & Ermon 2016) on states only, as in AIRL's and f-IRL's transfer
+experiments (Fu et al. 2018; Ni et al. 2020), so that the reward is a function of the state and
+transfers to other dynamics; trained off-policy against a replay of past policies' states, as
+Discriminator-Actor-Critic does for its off-policy learner (Kostrikov et al. 2019). Pooling every
+past policy rather than the last one keeps the early policies' mistakes (the random pi(0)'s crashes)
+penalised after the learner stops making them: the reward stays a reward that a fresh DQN can be
+trained on, in another world too (`irldrive benchmark-transfer`), not only a signal for the current
+learner. States s are weighted by the discounted distribution (`irldrive.data.visits`), the one mu
+and the score measure.
+
+The discriminator continues from the previous update's network (warm start), for `steps` Adam steps
+each time. t, the margin the loop compares with epsilon, is ||mu_E - mu(i)||: feature matching is
+what a perfect discriminator would leave nothing to tell apart.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, ClassVar
+
+import numpy as np
+
+from irldrive.irl.methods.base import IRLProblem, StateEvidence, Update, hull_final_policy
+
+if TYPE_CHECKING:  # JAX loads when the method first updates (the registry loads without it)
+    from irldrive.reward_net import RewardNet
+    from irldrive.rewards import StateReward
+
+
+@dataclass(frozen=True)
+class DiscriminatorSettings:
+    """How the discriminator is trained at each update (`irldrive.irl.methods.discriminator`)."""
+
+    hidden: tuple[int, ...] = (64, 64)
+    """Its hidden ReLU layers."""
+    steps: int = 1500
+    """Adam steps per update."""
+    batch: int = 512
+    """States per step from each side."""
+    learning_rate: float = 1e-3
+    weight_decay: float = 1e-4
+    """AdamW's decoupled weight decay: keeps f small where no state tells it anything."""
+
+
+@dataclass(frozen=True)
+class Adversarial:
+    """The nonlinear, state-only adversarial method (module docstring). Its w is the reward
+    network's parameters, raveled; its final policy follows `choice` as projection's does."""
+
+    problem: IRLProblem = field(default_factory=IRLProblem)
+    settings: DiscriminatorSettings = field(default_factory=DiscriminatorSettings)
+    name: ClassVar[str] = "adversarial"
+    label: ClassVar[str] = "adversarial"
+    uses_states: ClassVar[bool] = True
+
+    def template(self) -> RewardNet:
+        """The network the first update starts from (seeded by the problem's seed)."""
+        import jax
+
+        from irldrive.reward_net import init_reward_net
+
+        p = self.problem
+        return init_reward_net(
+            jax.random.key(p.seed),
+            n_features=p.n_sensors * p.n_bins,
+            n_bins=p.n_bins,
+            hidden=self.settings.hidden,
+        )
+
+    def reward(self, w: np.ndarray) -> StateReward:
+        import jax.numpy as jnp
+        from jax.flatten_util import ravel_pytree
+
+        _, unravel = ravel_pytree(self.template())
+        net: RewardNet = unravel(jnp.asarray(np.asarray(w), jnp.float32))
+        return net
+
+    def update(
+        self,
+        *,
+        mu_expert: np.ndarray,
+        mus: Sequence[np.ndarray],
+        state: np.ndarray | None,
+        visits: StateEvidence | None = None,
+    ) -> Update:
+        import jax
+        import jax.numpy as jnp
+        from jax.flatten_util import ravel_pytree
+
+        from irldrive.irl.methods.discriminator import expert_mean, pooled, train_discriminator
+        from irldrive.reward_net import RewardNet
+
+        if visits is None:
+            raise ValueError("the adversarial method learns from states: pass visits")
+        start = self.template() if state is None else self.reward(state)
+        assert isinstance(start, RewardNet)
+        key = jax.random.fold_in(jax.random.key(self.problem.seed), len(mus))
+        net, _ = train_discriminator(
+            start.net, visits.expert, pooled(visits.policies), key=key, settings=self.settings
+        )
+        unscaled = RewardNet(net=net, scale=jnp.float32(1.0), n_bins=start.n_bins)
+        reward = RewardNet(
+            net=net, scale=jnp.float32(1.0 / expert_mean(unscaled, visits.expert)), n_bins=start.n_bins
+        )
+        w = np.asarray(ravel_pytree(reward)[0], np.float64)
+        gap = float(np.linalg.norm(np.asarray(mu_expert, np.float64) - np.asarray(mus[-1], np.float64)))
+        return Update(w=w, t=gap, state=w)
+
+    def final_policy(
+        self, *, mu_expert: np.ndarray, mus: Sequence[np.ndarray], choice: str
+    ) -> dict[int, float]:
+        return hull_final_policy(mu_expert=mu_expert, mus=mus, choice=choice)
+
+    def has_single_reward(self, choice: str) -> bool:
+        return choice != "mixture"
