@@ -37,7 +37,9 @@ def test_the_discriminator_learns_the_log_density_ratio_on_a_toy_case() -> None:
     p_e, p_p = np.array([0.4, 0.3, 0.2, 0.1]), np.array([0.1, 0.2, 0.3, 0.4])
     states = np.arange(4, dtype=np.uint8)[:, None]
     net = init_reward_net(jax.random.key(0), n_features=4, n_bins=4, hidden=(8,)).net
-    fit = DiscriminatorSettings(hidden=(8,), steps=3000, batch=256, learning_rate=1e-2, weight_decay=0.0)
+    fit = DiscriminatorSettings(
+        hidden=(8,), steps=3000, batch=256, learning_rate=1e-2, weight_decay=0.0, gradient_penalty=0.0
+    )
     trained, losses = train_discriminator(
         net, Visits(states, p_e), Visits(states, p_p), key=jax.random.key(1), settings=fit
     )

@@ -193,6 +193,8 @@ def test_quick_transfer_end_to_end_on_the_learning_of_benchmark_irl(quick_run, c
         ("max_margin", RETRAINED),
         ("max_margin", LOOP),
         ("mwal", LOOP),  # a mixture: no single reward to retrain on
+        ("adversarial", RETRAINED),  # a fresh DQN on the learned reward network
+        ("adversarial", LOOP),
         ("true_reward", RETRAINED),
     ]
     for row in rows:
@@ -206,7 +208,7 @@ def test_quick_transfer_end_to_end_on_the_learning_of_benchmark_irl(quick_run, c
             assert row["epic"] is None
 
     results = json.loads((out / "transfer_results.json").read_text())
-    assert results["rows"] == rows and len(results["cells"]) == 7
+    assert results["rows"] == rows and len(results["cells"]) == 9
     ref = results["reference"]["wide"]
     assert ref["world"] == "wide (lane_width=4.5)" and ref["expert_return"] > ref["random_return"]
     assert ref["expert_seconds"] > 0.0

@@ -21,7 +21,8 @@ learner. States s are weighted by the discounted distribution (`irldrive.data.vi
 and the score measure.
 
 The discriminator continues from the previous update's network (warm start), for `steps` Adam steps
-each time. t, the margin the loop compares with epsilon, is ||mu_E - mu(i)||: feature matching is
+each time, with DAC's gradient penalty: without it the expert's states and the random pi(0)'s are
+told apart with logits of -100 and more, and the reward is far from any sensible one (docs/nonlinear.md). t, the margin the loop compares with epsilon, is ||mu_E - mu(i)||: feature matching is
 what a perfect discriminator would leave nothing to tell apart.
 """
 
@@ -52,7 +53,10 @@ class DiscriminatorSettings:
     """States per step from each side."""
     learning_rate: float = 1e-3
     weight_decay: float = 1e-4
-    """AdamW's decoupled weight decay: keeps f small where no state tells it anything."""
+    """AdamW's decoupled weight decay."""
+    gradient_penalty: float = 10.0
+    """lambda of the gradient penalty lambda E[(||grad_phi f|| - 1)^2] at points between expert and
+    policy features (Gulrajani et al. 2017, as Discriminator-Actor-Critic uses it; 0: none)."""
 
 
 @dataclass(frozen=True)

@@ -21,13 +21,26 @@ from irldrive.irl.methods.adversarial import DiscriminatorSettings
 from irldrive.reward_net import RewardNet
 from irldrive.rewards import state_rewards
 from irldrive.rl.network import QNetwork
+from irldrive.sim.sensors import features_from_bins
 
 
 def discriminator_loss(net: QNetwork, expert_bins: jax.Array, policy_bins: jax.Array) -> jax.Array:
-    """() float32 L(f) of the module docstring on two equal-weight minibatches of bins."""
+    """() float32 L(f) of `irldrive.irl.methods.adversarial` on two equal-weight minibatches of bins."""
     f_e = net.q_values_from_bins(expert_bins)[..., 0]
     f_p = net.q_values_from_bins(policy_bins)[..., 0]
     return jnp.mean(jax.nn.softplus(-f_e)) + jnp.mean(jax.nn.softplus(f_p))
+
+
+def gradient_penalty(
+    net: QNetwork, key: jax.Array, expert_bins: jax.Array, policy_bins: jax.Array
+) -> jax.Array:
+    """() float32 E[(||grad_x f(x)|| - 1)^2] at x = a phi_E + (1 - a) phi_P, a ~ U(0, 1) per pair:
+    the one-hot features of paired minibatch rows, mixed (f on dense inputs: `QNetwork.q_values`)."""
+    n_bins = net.n_bins
+    a = jax.random.uniform(key, (expert_bins.shape[0], 1))
+    x = a * features_from_bins(expert_bins, n_bins) + (1.0 - a) * features_from_bins(policy_bins, n_bins)
+    grads = jax.vmap(jax.grad(lambda xi: net.q_values(xi)[0]))(x)
+    return jnp.mean((jnp.linalg.norm(grads, axis=-1) - 1.0) ** 2)
 
 
 def _padded(visits: Visits) -> tuple[jax.Array, jax.Array]:
@@ -42,7 +55,7 @@ def _padded(visits: Visits) -> tuple[jax.Array, jax.Array]:
     return jnp.asarray(bins), jnp.asarray(cdf, jnp.float32)
 
 
-@partial(jax.jit, static_argnames=("steps", "batch", "learning_rate", "weight_decay"))
+@partial(jax.jit, static_argnames=("steps", "batch", "learning_rate", "weight_decay", "penalty"))
 def _train(
     net: QNetwork,
     key: jax.Array,
@@ -53,6 +66,7 @@ def _train(
     batch: int,
     learning_rate: float,
     weight_decay: float,
+    penalty: float,
 ) -> tuple[QNetwork, jax.Array]:
     opt = optax.adamw(learning_rate, weight_decay=weight_decay)
 
@@ -65,8 +79,16 @@ def _train(
         carry: tuple[QNetwork, optax.OptState], k: jax.Array
     ) -> tuple[tuple[QNetwork, optax.OptState], jax.Array]:
         net, state = carry
-        k_e, k_p = jax.random.split(k)
-        loss, grads = jax.value_and_grad(discriminator_loss)(net, draw(k_e, expert), draw(k_p, policy))
+        k_e, k_p, k_gp = jax.random.split(k, 3)
+        expert_bins, policy_bins = draw(k_e, expert), draw(k_p, policy)
+
+        def loss_of(net: QNetwork) -> jax.Array:
+            loss = discriminator_loss(net, expert_bins, policy_bins)
+            if penalty > 0.0:
+                loss = loss + penalty * gradient_penalty(net, k_gp, expert_bins, policy_bins)
+            return loss
+
+        loss, grads = jax.value_and_grad(loss_of)(net)
         updates, state = opt.update(grads, state, net)
         return (optax.apply_updates(net, updates), state), loss
 
@@ -78,7 +100,7 @@ def train_discriminator(
     net: QNetwork, expert: Visits, policy: Visits, *, key: jax.Array, settings: DiscriminatorSettings
 ) -> tuple[QNetwork, np.ndarray]:
     """The one-output network `net` trained as the logit f of D(s) = P(expert | s), states drawn by
-    their weights from each side; returns it and the (steps,) losses."""
+    their weights from each side; returns it and the (steps,) losses (with the penalty)."""
     net, losses = _train(
         net,
         key,
@@ -88,6 +110,7 @@ def train_discriminator(
         batch=settings.batch,
         learning_rate=settings.learning_rate,
         weight_decay=settings.weight_decay,
+        penalty=settings.gradient_penalty,
     )
     return net, np.asarray(losses)
 
