@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from irldrive.rewards import LinearReward
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.dqn import init_train_state, vector_step
 from irldrive.rl.replay import batch_at, replay_add, replay_init, uniform_rows
@@ -72,7 +73,7 @@ CFG = DQNConfig(hidden=(8, 8), n_envs=4, buffer_size=64, learning_starts=64, bat
 
 
 def _run_steps(state, w, n, params):
-    step = jax.jit(lambda s: vector_step(s, w, jnp.int32(100), CFG, params))
+    step = jax.jit(lambda s: vector_step(s, LinearReward(weights=w, n_bins=16), jnp.int32(100), CFG, params))
     out = []
     for _ in range(n):
         state, m = step(state)
@@ -121,7 +122,7 @@ def test_episode_return_sums_w_dot_phi_of_the_states_reached():
     cfg = dataclasses.replace(CFG, epsilon_start=1.0, epsilon_end=1.0)
     state = init_train_state(cfg, params)
     w = jnp.asarray(np.random.default_rng(1).normal(size=208).astype(np.float32))
-    step = jax.jit(lambda s: vector_step(s, w, jnp.int32(100), cfg, params))
+    step = jax.jit(lambda s: vector_step(s, LinearReward(weights=w, n_bins=16), jnp.int32(100), cfg, params))
     rewards = np.zeros(4)
     for t in range(3):
         state, m = step(state)
