@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: reproduce test lint typecheck venv bench clean
+.PHONY: reproduce test lint typecheck venv bench imitation-venv bench-imitation clean
 
 venv: $(STAMP)
 
@@ -35,5 +35,25 @@ bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[dev,bench]"
 	$(BIN)/python benchmarks/sim_speed.py
 
+# The imitation peer (benchmarks/imitation_peer.py) in its own environment: imitation 1.0 pins
+# gymnasium 0.29 and Stable-Baselines3 2.2. BENCH_ARGS: the script's options (e.g. --quick).
+IMITATION_VENV := .venv-imitation
+IMITATION_STAMP := $(IMITATION_VENV)/.installed
+BENCH_ARGS ?=
+
+$(IMITATION_STAMP): pyproject.toml benchmarks/requirements-imitation.txt
+	$(PYTHON) -m venv $(IMITATION_VENV)
+	$(IMITATION_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(IMITATION_VENV)/bin/python -m pip install --quiet -r benchmarks/requirements-imitation.txt -e .
+	# gymnasium[classic-control] brings pygame, whose files are also pygame-ce's (irldrive's): keep pygame-ce.
+	$(IMITATION_VENV)/bin/python -m pip uninstall --quiet --yes pygame
+	$(IMITATION_VENV)/bin/python -m pip install --quiet --force-reinstall --no-deps "pygame-ce>=2.5,<2.6"
+	touch $(IMITATION_STAMP)
+
+imitation-venv: $(IMITATION_STAMP)
+
+bench-imitation: $(IMITATION_STAMP)
+	IRLDRIVE_CPU_THREADS=1 OMP_NUM_THREADS=1 $(IMITATION_VENV)/bin/python benchmarks/imitation_peer.py $(BENCH_ARGS)
+
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(IMITATION_VENV) .pytest_cache .mypy_cache .ruff_cache

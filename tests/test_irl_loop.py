@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from irldrive.config import differing_fields, to_dict
+from irldrive.data.visits import visits_from_trajectories
 from irldrive.errors import UserError
 from irldrive.experiment import load_experiment
 from irldrive.experts.generate import scripted_demonstrations
@@ -246,3 +247,31 @@ def test_a_killed_run_resumes_to_the_same_numbers_as_in_memory(
     assert (out / "q_network.npz").read_bytes() == (
         loop.iteration_dir(out, 2) / "rl" / "q_network.npz"
     ).read_bytes()
+
+
+def test_the_adversarial_method_resumes_to_the_same_reward_network_as_in_memory(tmp_path: Path) -> None:
+    """The method that learns from states: its history keeps each policy's states, so a loop killed
+    after iteration 1 learns the same reward networks as one never stopped."""
+    config = load_experiment(None, [*TINY, "irl.method=adversarial"])
+    demos = scripted_demonstrations(config.demos.expert, config.sim, episodes=4, seed=0)
+    mu_e = demonstrations_mu(demos, config)
+    visits = visits_from_trajectories(demos, gamma=config.dqn.gamma)
+    memory = loop.irl_in_memory(config, mu_e, expert_visits=visits, log=lambda s: None)
+    assert memory.history.done == 2 and len(memory.history.visits) == 3
+
+    def kill_before_step_2(message: str) -> None:
+        if message.startswith("iteration 2: training"):
+            raise KeyboardInterrupt
+
+    out = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        loop.run_irl(config, mu_e, out, expert_visits=visits, progress=False, log=kill_before_step_2)
+    h = loop.run_irl(config, mu_e, out, expert_visits=visits, resume=True, progress=False, log=lambda s: None)
+    np.testing.assert_array_equal(np.stack(h.ws), np.stack(memory.history.ws))
+    for i in (1, 2):
+        assert (loop.iteration_dir(out, i) / "reward_net.npz").exists()
+        assert not (loop.iteration_dir(out, i) / "weights.npy").exists()
+    records = [json.loads(x) for x in (out / loop.METRICS_FILE).read_text().splitlines()]
+    assert "w_next" not in records[-1]  # the network's parameters stay in irl_state.npz
+    with pytest.raises(ValueError, match="expert_visits"):
+        loop.irl_in_memory(config, mu_e, log=lambda s: None)

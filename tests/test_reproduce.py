@@ -270,6 +270,22 @@ def test_irl_refuses_missing_or_mismatched_demonstrations(
     assert not (tmp_path / "b" / "irl").exists()
 
 
+def test_irl_with_the_adversarial_method_trains_the_final_agent_on_its_reward_network(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    demos = tmp_path / "demos.npz"
+    assert main(["demos", "--episodes", "2", "--seed", "0", "--out", str(demos)]) == 0
+    out = tmp_path / "adv"
+    argv = ["irl", "--demos", str(demos), "--config", "configs/quick.toml", "--out", str(out)]
+    assert main([*argv, "--set", "irl.method=adversarial", "--set", "irl.iterations=2"]) == 0
+    final = out / "final"
+    assert (final / "reward_net.npz").read_bytes() == (
+        out / "irl" / "iterations" / "02" / "reward_net.npz"
+    ).read_bytes()
+    assert 'file = "reward_net.npz"' in (final / "config.toml").read_text()
+    assert (out / "q_network.npz").exists()
+
+
 def test_the_benchmarks_quick_expert_shares_the_irl_steps_dqn() -> None:
     config, bench = load_config(None, [], quick=True)
     assert bench.expert == dataclasses.replace(config.dqn, total_steps=bench.expert.total_steps)

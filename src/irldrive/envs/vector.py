@@ -1,5 +1,8 @@
 """HighwayVectorEnv: many roads stepped by one jitted call, behind Gymnasium's VectorEnv API (1.x).
 
+Importing it under Gymnasium 0.29 raises an ImportError naming the version it needs
+(`registration.vector_api_error`); the single-road `HighwayEnv` works there.
+
 Autoreset mode: SAME_STEP (`metadata["autoreset_mode"]`). A road whose episode ends in a step is reset
 inside that same jitted step (`irldrive.sim.step_autoreset`): the returned observation and the top-level
 info describe the fresh road, while `terminated`, `truncated` and `reward` belong to the transition
@@ -25,11 +28,16 @@ import gymnasium as gym
 import jax
 import numpy as np
 import numpy.typing as npt
-from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from irldrive.envs import kernels
 from irldrive.envs.highway import resolve_weights
+from irldrive.envs.registration import vector_api_error
+
+try:
+    from gymnasium.vector import AutoresetMode, VectorEnv
+except ImportError:  # gymnasium 0.29: no AutoresetMode
+    raise vector_api_error() from None
 from irldrive.sim.params import SimParams
 from irldrive.sim.state import SimState
 
