@@ -1,29 +1,15 @@
 """Adversarial IRL with a nonlinear, state-only reward: a discriminator between the expert's states
-and the learner's, with irldrive's DQN as the RL step.
+and the learner's, with irldrive's DQN as the RL step (why this formulation: docs/nonlinear.md).
 
-After each RL step, a network f(phi(s)) is trained as the logit of a discriminator D = sigmoid(f)
-that tells the demonstrations' states (label 1) from the states of every policy so far, pi(0..i)
-pooled with equal weight (label 0), by the logistic loss
-
-    L(f) = E_{s ~ d_E}[softplus(-f(s))] + E_{s ~ d_mix}[softplus(f(s))],
-
-minimised at f*(s) = log d_E(s) / d_mix(s). The next RL step trains on r(s') = c softplus(f(s')) =
--c log(1 - D(s')) (`irldrive.reward_net.RewardNet`), c setting its mean over the expert's states to 1.
-
-This is GAIL's discriminator (Ho & Ermon 2016) on states only, as in AIRL's and f-IRL's transfer
-experiments (Fu et al. 2018; Ni et al. 2020), so that the reward is a function of the state and
-transfers to other dynamics; trained off-policy against a replay of past policies' states, as
-Discriminator-Actor-Critic does for its off-policy learner (Kostrikov et al. 2019). Pooling every
-past policy rather than the last one keeps the early policies' mistakes (the random pi(0)'s crashes)
-penalised after the learner stops making them: the reward stays a reward that a fresh DQN can be
-trained on, in another world too (`irldrive benchmark-transfer`), not only a signal for the current
-learner. States s are weighted by the discounted distribution (`irldrive.data.visits`), the one mu
-and the score measure.
-
-The discriminator continues from the previous update's network (warm start), for `steps` Adam steps
-each time, with DAC's gradient penalty: without it the expert's states and the random pi(0)'s are
-told apart with logits of -100 and more, and the reward is far from any sensible one (docs/nonlinear.md). t, the margin the loop compares with epsilon, is ||mu_E - mu(i)||: feature matching is
-what a perfect discriminator would leave nothing to tell apart.
+After each RL step a network f(phi(s)) is trained as the logit of D = sigmoid(f), telling the
+demonstrations' states (label 1) from those of every policy so far, pi(0..i) pooled with equal
+weight (label 0), by the logistic loss (minimised at f* = log d_E / d_mix) plus a gradient penalty;
+states weigh as in the discounted distribution (`irldrive.data.visits`). The next RL step trains on
+r(s') = c softplus(f(s')) = -c log(1 - D(s')) (`irldrive.reward_net.RewardNet`), c setting its mean
+over the expert's states to 1. GAIL's discriminator on states only (Ho & Ermon 2016), against a
+replay of past policies with DAC's gradient penalty (Kostrikov et al. 2019); the discriminator
+continues from the previous update's network. t, which the loop compares with epsilon, is
+||mu_E - mu(i)||.
 """
 
 from __future__ import annotations
