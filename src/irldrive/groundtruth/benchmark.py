@@ -171,7 +171,9 @@ class Benchmark:
         self.expert_cache = Path(expert_cache)
         self.spec: dict[str, Any] = {
             "reward_name": reward_name,
-            "reward": self.reward,
+            # numpy leaves: unpickling the spec in a Ray worker must not start JAX before the task
+            # has limited XLA to one core (`ray_grid`), or its numbers differ from a run without Ray
+            "reward": jax.tree.map(np.asarray, self.reward),
             "config": config,
             "bench": bench,
             "out": self.out.resolve(),
