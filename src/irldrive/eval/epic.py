@@ -46,14 +46,15 @@ def epic_distance(rewards_a: np.ndarray, rewards_b: np.ndarray) -> float:
         )
     if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
         raise ValueError("rewards must be finite")
-    da, db = a - a.mean(), b - b.mean()  # the canonical rewards
-    na, nb = (float(np.linalg.norm(d)) for d in (da, db))
+    # exactly rounded sums (math.fsum): the same distance whatever the arrays' alignment in memory
+    da, db = a - math.fsum(a) / a.size, b - math.fsum(b) / b.size  # the canonical rewards
+    na, nb = (math.sqrt(math.fsum(d * d)) for d in (da, db))
     const_a, const_b = (n <= CONSTANT_TOLERANCE * float(np.linalg.norm(r)) for n, r in ((na, a), (nb, b)))
     if const_a and const_b:
         return 0.0
     if const_a or const_b:
         return 1.0 / math.sqrt(2.0)
-    rho = float(np.clip(np.dot(da, db) / (na * nb), -1.0, 1.0))
+    rho = float(np.clip(math.fsum(da * db) / (na * nb), -1.0, 1.0))
     return math.sqrt((1.0 - rho) / 2.0)
 
 
