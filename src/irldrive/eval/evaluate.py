@@ -33,7 +33,6 @@ from irldrive.experts.scripted import scripted_policy
 from irldrive.io import atomic_write_text
 from irldrive.irl.final_agent import final_agent, loop_agent, own_reward
 from irldrive.irl.loop import IRLHistory, final_choice
-from irldrive.rewards import LinearReward, StateReward
 from irldrive.runfiles import (
     COLLISIONS_FIGURE,
     CONFIG_FILE,
@@ -120,14 +119,6 @@ def evaluate_loop(out: Path | str, *, episodes: int | None = None) -> LoopEvalua
     return LoopEvaluation(episodes=config.eval.episodes, expert=expert, loop=loop)
 
 
-def own_values(ev: Evaluation, reward: StateReward) -> np.ndarray:
-    """(E,) each episode's value under a reward, (1 - gamma) sum_t gamma^t r(s_t): w·mu_e for a
-    linear reward."""
-    if isinstance(reward, LinearReward):
-        return ev.mus @ np.asarray(reward.weights, np.float64)
-    return (1.0 - ev.gamma) * ev.returns(reward)
-
-
 def evaluate_run(
     out: Path | str, *, episodes: int | None = None, loop: LoopEvaluation | None = None
 ) -> dict[str, Any]:
@@ -149,7 +140,7 @@ def evaluate_run(
     def metrics(ev: Evaluation) -> dict[str, Any]:
         record = dict(ev.metrics)
         if reward is not None:
-            record["value_under_own_reward"] = float(own_values(ev, reward[1]).mean())
+            record["value_under_own_reward"] = float(ev.values(reward[1]).mean())
         return record
 
     expert_ev = loop.expert
@@ -173,9 +164,9 @@ def evaluate_run(
     mu_a = agent_ev.mu
 
     if reward is not None:  # paired on the same roads: the standard error of the mean difference
-        expert_values = own_values(expert_ev, reward[1])
+        expert_values = expert_ev.values(reward[1])
         for record, ev in evaluations:
-            gap = own_values(ev, reward[1]) - expert_values
+            gap = ev.values(reward[1]) - expert_values
             record["value_gap_to_expert_stderr"] = (
                 float(gap.std(ddof=1) / np.sqrt(len(gap))) if len(gap) > 1 else None
             )

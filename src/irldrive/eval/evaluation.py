@@ -67,8 +67,8 @@ class Evaluation:
     first_views: StruckCarViews
     """`struck_car_views` of first_batch."""
     visits: tuple[tuple[float, np.ndarray, np.ndarray], ...] = ()
-    """Every state of every episode, per component: (probability, bins (E, T+1, n_sensors) as small unsigned ints,
-    valid (E, T+1) bool), for the returns of a reward that is not linear in phi."""
+    """Every state of every episode, per component: (probability, bins (E, T+1, n_sensors) as small
+    unsigned ints, valid (E, T+1) bool), for the returns of a reward that is not linear in phi."""
 
     @property
     def episodes(self) -> int:
@@ -84,19 +84,25 @@ class Evaluation:
         """(n_features,) float64: the mean feature expectations."""
         return self.mus.mean(axis=0)
 
-    def returns(self, reward: StateReward | np.ndarray) -> np.ndarray:
-        """(E,) float64: each episode's discounted return sum_{t=0}^{T} gamma^t r(s_t). For weights w
-        or a `LinearReward` that is w·mu_e / (1 - gamma); any other reward sums over `visits`."""
-        if not isinstance(reward, StateReward):
-            return self.mus @ np.asarray(reward, np.float64) / (1.0 - self.gamma)
-        if isinstance(reward, LinearReward):
-            return self.mus @ np.asarray(reward.weights, np.float64) / (1.0 - self.gamma)
+    def values(self, reward: StateReward | np.ndarray) -> np.ndarray:
+        """(E,) float64: each episode's (1 - gamma)-normalised value under a reward, as mu is
+        normalised: w·mu_e for weights w or a `LinearReward`, (1 - gamma) sum_t gamma^t r(s_t) over
+        `visits` for any other reward."""
+        if not isinstance(reward, StateReward) or isinstance(reward, LinearReward):
+            w = reward.weights if isinstance(reward, LinearReward) else reward
+            return self.mus @ np.asarray(w, np.float64)
         if not self.visits:
-            raise ValueError("this evaluation kept no states: returns of a nonlinear reward need them")
-        return sum(
+            raise ValueError("this evaluation kept no states: values of a nonlinear reward need them")
+        total = sum(
             p * np.asarray(discounted_returns(reward, bins, valid, self.gamma), np.float64)
             for p, bins, valid in self.visits
-        )  # type: ignore[return-value]
+        )
+        return (1.0 - self.gamma) * np.asarray(total, np.float64)
+
+    def returns(self, reward: StateReward | np.ndarray) -> np.ndarray:
+        """(E,) float64: each episode's discounted return sum_{t=0}^{T} gamma^t r(s_t), that is
+        `values` / (1 - gamma)."""
+        return self.values(reward) / (1.0 - self.gamma)
 
     def summary(self) -> str:
         """One paragraph for the command line."""

@@ -123,13 +123,13 @@ def expert_key(
 
 def expert_dir(
     cache_dir: Path | str,
-    weights: StateReward | np.ndarray,
+    reward: StateReward | np.ndarray,
     params: SimParams,
     config: DQNConfig,
     selection: ExpertSelection = EXPERT_SELECTION,
 ) -> Path:
-    """The cache folder of the expert for (weights, params, configs)."""
-    return Path(cache_dir) / f"expert-{expert_key(weights, params, config, selection)}"
+    """The cache folder of the expert for (reward, params, configs)."""
+    return Path(cache_dir) / f"expert-{expert_key(reward, params, config, selection)}"
 
 
 def optimal_expert(
