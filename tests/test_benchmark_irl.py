@@ -82,7 +82,7 @@ def test_quick_benchmark_end_to_end(quick_run, capsys, monkeypatch) -> None:  # 
             assert 0.0 <= row[f"{prefix}collision_rate"] <= 1.0
             assert row[f"{prefix}feature_gap"] >= 0.0
         assert row["seconds"] > 0.0
-        # EPIC of the learned reward from w*: none for BC, MWAL's mixture and the reference
+        # EPIC of the learned reward from r*: none for BC, MWAL's mixture and the reference
         if row["method"] in ("projection", "max_margin", "adversarial"):
             assert 0.0 <= row["epic"] <= 1.0
         else:
@@ -106,7 +106,7 @@ def test_quick_benchmark_end_to_end(quick_run, capsys, monkeypatch) -> None:  # 
     expected = (bc["normal"]["return"] - ref["random_return"]) / (ref["expert_return"] - ref["random_return"])
     assert bc["normal"]["score"] == pytest.approx(expected)
     table = (out / "table.md").read_text()
-    assert "| max-margin | 2 |" in table and "| DQN on w* | - |" in table and "--quick" in table
+    assert "| max-margin | 2 |" in table and "| DQN on r* | - |" in table and "--quick" in table
     assert "| EPIC |" in table and "EPIC: the EPIC distance" in table
     projection = next(r for r in results["runs"] if r["method"] == "projection")
     assert 0.0 <= projection["epic"] <= 1.0

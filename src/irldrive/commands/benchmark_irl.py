@@ -50,10 +50,10 @@ FIGURE_FILE = "score_vs_demos.png"
 METHOD_LABELS = {
     BC: "BC",
     **{name: get_method(name).label for name in method_names()},
-    TRUE_REWARD: "DQN on w*",
+    TRUE_REWARD: "DQN on r*",
 }
-"""Short names for tables (BC: behaviour cloning; DQN on w*: the true-reward reference)."""
-LEGEND_LABELS = {**METHOD_LABELS, BC: "behaviour cloning", TRUE_REWARD: "DQN on w* (IRL's RL budget)"}
+"""Short names for tables (BC: behaviour cloning; DQN on r*: the true-reward reference)."""
+LEGEND_LABELS = {**METHOD_LABELS, BC: "behaviour cloning", TRUE_REWARD: "DQN on r* (IRL's RL budget)"}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -219,7 +219,7 @@ COLUMNS = (
     "seconds",
 )
 """Table columns; "gap" is the feature gap ||mu_E - mu_A||, the second group the harder traffic's;
-EPIC the distance of the learned reward from w* (`irldrive.eval.epic`)."""
+EPIC the distance of the learned reward from r* (`irldrive.eval.epic`)."""
 
 
 def _cells(row: dict[str, Any]) -> list[str]:
@@ -273,10 +273,10 @@ def markdown_table(
         f"Reward `{reward}`, {seeds} seed(s) per row. Score: 0 = random policy, 1 = expert, with its 95% "
         "interval over seeds; collisions and gap (the feature gap ||mu_E - mu_A||) are means over seeds, "
         "first on held-out scenarios of the demonstrations' traffic, then of the harder traffic; seconds: "
-        "wall time of learning. BC = behaviour cloning. DQN on w* = no demonstrations: the IRL step's DQN "
-        "trained on the true reward for the IRL loop's whole RL budget, what IRL reaches if it finds w*. "
+        "wall time of learning. BC = behaviour cloning. DQN on r* = no demonstrations: the IRL step's DQN "
+        "trained on the true reward for the IRL loop's whole RL budget, what IRL reaches if it finds r*. "
         "EPIC: the EPIC distance (0 = the same reward up to scale and a constant, 1 = its negation) of "
-        "the reward an IRL method's final policy was trained on from w*, over the pooled states of the "
+        "the reward an IRL method's final policy was trained on from r*, over the pooled states of the "
         "expert's, the random policy's and that run's policy's held-out episodes (demonstrations' "
         "traffic), mean over seeds; - where there is no one learned reward (BC, MWAL's mixture).",
         "",

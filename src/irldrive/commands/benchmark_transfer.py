@@ -239,7 +239,7 @@ def row_label(method: str, policy: str) -> str:
     if method == BC:
         return "BC"
     if method == TRUE_REWARD:
-        return "DQN on w*"
+        return "DQN on r*"
     return f"{METHOD_LABELS[method]}, {'retrained' if policy == RETRAINED else 'loop policy'}"
 
 
@@ -319,11 +319,11 @@ def markdown_table(
     text = [
         f"Reward `{reward}`, {seeds} seed(s) per cell. Every method learned from the same demonstrations "
         "in `paper`; each cell is the score in that world (0 = random policy, 1 = the expert retrained "
-        "on w* there) ± its 95% interval over seeds, the collision rate, and the EPIC distance of the "
-        "learned reward from w* over the world's expert's, random policy's and the policy's own "
+        "on r* there) ± its 95% interval over seeds, the collision rate, and the EPIC distance of the "
+        "learned reward from r* over the world's expert's, random policy's and the policy's own "
         "held-out states. BC drives as it learned; 'retrained' is a fresh DQN trained in the world on "
         "the method's learned reward; 'loop policy' is the IRL loop's own policy from `paper`, "
-        "unretrained; DQN on w* is the same retraining on the true reward (the RL step's ceiling).",
+        "unretrained; DQN on r* is the same retraining on the true reward (the RL step's ceiling).",
         "",
         f"`{command}`",
         "",

@@ -81,7 +81,7 @@ def load_config(
     if not isinstance(final, dict) or final.get("retrain", False) is not False:
         raise UserError(
             f"{where}: final.retrain must be false here: benchmark-irl scores each method's own final "
-            "policy at the loop's budget, as it does the DQN on w*"
+            "policy at the loop's budget, as it does the DQN on r*"
         )
     if set(final) - {"retrain"}:
         raise UserError(f"{where}: [final] is not read by benchmark-irl (no final agent is trained)")
