@@ -12,9 +12,11 @@ from contextlib import contextmanager
 import jax
 import numpy as np
 
+from irldrive.eval import rollouts
 from irldrive.eval.collisions import struck_car
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.dqn import init_train_state
+from irldrive.rl.network import init_q_network
 from irldrive.sim.params import SimParams
 from irldrive.sim.scenarios import random_scenarios
 
@@ -75,3 +77,14 @@ def test_classifying_collisions_is_one_program_per_batch_shape() -> None:
     active = np.ones((k, n), bool)
     programs = _count(lambda: struck_car(ego.astype(np.float32), cars.astype(np.float32), active, 4.5, 1.8))
     assert len(programs) <= 1, programs
+
+
+def test_padding_a_greedy_rollout_compiles_nothing_but_the_rollout(monkeypatch) -> None:
+    """The padding of `rollout_greedy`'s roads runs on the host; on the device it was about 45
+    one-operation programs per batch size (a slice and a concatenation per state field)."""
+    monkeypatch.setattr(rollouts, "ROLLOUT_BATCH", 8)
+    params = SimParams(max_cars=1, max_steps=20)  # a shape no other test compiles
+    net = init_q_network(jax.random.key(0), n_features=208, n_actions=3, hidden=(8,), n_bins=16)
+    roads = random_scenarios(jax.random.key(1), 5, params)
+    programs = _count(lambda: rollouts.rollout_greedy(net, jax.random.key(2), roads, params))
+    assert len(programs) <= 3, programs  # the rollout, with the key's own small programs

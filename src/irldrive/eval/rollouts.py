@@ -66,7 +66,10 @@ def rollout_greedy(
     n = int(initial.t.shape[0])
     padded = -(-n // ROLLOUT_BATCH) * ROLLOUT_BATCH if pad else n
     if padded != n:
-        initial = jax.tree.map(lambda a: np.concatenate([a, np.repeat(a[:1], padded - n, axis=0)]), initial)
+        # On the host: slicing the device arrays would compile a program per field and shape.
+        initial = jax.tree.map(
+            lambda a: np.concatenate([a, np.repeat(a[:1], padded - n, axis=0)]), jax.device_get(initial)
+        )
     out = jax.device_get(_rollout_greedy(q, key, initial, params))
     return out if padded == n else jax.tree.map(lambda a: a[:n], out)
 
