@@ -1,5 +1,8 @@
 """Settings shared by tests that train a DQN: small enough to compile and run in seconds."""
 
+import json
+
+from irldrive.config import differing_fields, to_dict
 from irldrive.rl.config import DQNConfig
 
 TINY_DQN = DQNConfig(
@@ -16,3 +19,12 @@ TINY_DQN = DQNConfig(
     checkpoint_every=1,
 )
 """A DQN of two hidden layers of 32 trained for 800 env steps (100 vector steps of 8 roads)."""
+
+TINY_DQN_SETTINGS = [
+    f"dqn.{k}={json.dumps(to_dict(TINY_DQN)[k])}"
+    for k in differing_fields(TINY_DQN, DQNConfig())
+    if k != "total_steps"
+]
+"""TINY_DQN but its budget (the command's --steps), as `--set` arguments over `irldrive train`'s DQN
+(configs/dqn/train.toml, `DQNConfig()`): a command run with them compiles the same training chunk
+as a `train(TINY_DQN, ...)` call."""

@@ -18,6 +18,7 @@ from irldrive.platform_record import (
     read_platforms,
     record_platform,
 )
+from tests.small_configs import TINY_DQN_SETTINGS
 
 CPUINFO = """processor\t: 0
 vendor_id\t: GenuineIntel
@@ -72,9 +73,9 @@ def test_a_damaged_platform_file_is_a_user_error_naming_it(tmp_path):
 
 def test_train_records_its_platform_at_the_start_and_on_resume(tmp_path: Path):
     out = tmp_path / "run"
-    args = ["train", "--reward", "handmade", "--out", str(out), "--steps", "800", "--eval-episodes", "2",
-            "--set", "dqn.hidden=[16]", "--set", "dqn.n_envs=8", "--set", "dqn.learning_starts=200",
-            "--set", "dqn.buffer_size=1024", "--set", "dqn.chunk_steps=400", "--set", "dqn.validation_episodes=0"]  # fmt: skip
+    args = ["train", "--reward", "handmade", "--out", str(out), "--steps", "800", "--eval-episodes", "2"]
+    for setting in [*TINY_DQN_SETTINGS, "dqn.validation_episodes=0"]:  # the suite's tiny compiled chunk
+        args += ["--set", setting]
     assert main(args) == 0
     assert [line["command"] for line in read_platforms(out)] == ["train"]
     assert main(["train", "--resume", "--out", str(out), "--eval-episodes", "2"]) == 0

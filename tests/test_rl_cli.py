@@ -9,20 +9,10 @@ import pytest
 from irldrive.cli import main
 from irldrive.rl.monitor import read_metrics
 from irldrive.sim.params import SimParams
+from tests.small_configs import TINY_DQN_SETTINGS
 
-# The small config of test_rl_train, so the compiled chunk is shared when both run in one process.
-SMALL = [
-    "dqn.hidden=[32, 32]",
-    "dqn.n_envs=8",
-    "dqn.learning_starts=200",
-    "dqn.buffer_size=4096",
-    "dqn.batch_size=32",
-    "dqn.chunk_steps=400",
-    "dqn.target_update_interval=50",
-    "dqn.tau=1.0",
-    "dqn.learning_rate=1e-3",
-    "dqn.checkpoint_every=1",
-]
+# The small config of test_rl_train, so the compiled chunk is shared with its sessions.
+SMALL = TINY_DQN_SETTINGS
 
 
 def _train(*args):

@@ -132,7 +132,8 @@ def test_importance_weights_and_the_priority_update():
 
 
 PARAMS = SimParams()
-PER = dataclasses.replace(TINY_DQN, prioritized_replay=True, n_step=3)
+PER = TINY_DQN  # prioritized, 5-step targets: the compiled chunk the other tiny sessions share
+assert PER.prioritized_replay and PER.n_step > 1
 
 
 def test_prioritized_session_is_deterministic_and_resumes_exactly(tmp_path):

@@ -143,7 +143,7 @@ def test_a_short_run_learns_to_keep_off_the_walls():
     key = jax.random.key(42)
     initial = random_scenarios(key, 100, PARAMS)
     random_rate = float(np.mean(np.asarray(rollout_episodes(random_policy, key, initial, PARAMS).collision)))
-    cfg = dataclasses.replace(SMALL, total_steps=48_000, exploration_fraction=0.5)
+    cfg = dataclasses.replace(SMALL, total_steps=48_000)  # SMALL's compiled chunk: only the budget differs
     result = train(cfg, W, PARAMS)
     trained = evaluate(result.q_network, PARAMS, episodes=100, seed=42)
     assert random_rate > 0.95
