@@ -15,9 +15,10 @@ from irldrive.jaxcache import enable_compilation_cache
 
 # XLA's older CPU code emitters for the tests: a fresh machine's suite is mostly compilation, and
 # these compile its programs about 40% faster (they run about a third slower). The programs are the
-# same HLO, so what the tests check is the same; the command keeps XLA's defaults (docs/speed.md,
-# "The test suite"). Set before JAX creates its client (below); the tests' CLI subprocesses and Ray
-# workers inherit it, and JAX's compilation cache keys include it.
+# same HLO; their numbers can differ from the command's in the last bits, and no test compares with a
+# number the command computed under XLA's defaults, which it keeps (docs/speed.md, "The test suite").
+# Set before JAX creates its client (below); the tests' CLI subprocesses and Ray workers inherit it,
+# and JAX's compilation cache keys include it.
 LEGACY_EMITTERS = "--xla_cpu_use_fusion_emitters=false"
 if LEGACY_EMITTERS not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {LEGACY_EMITTERS}".strip()
