@@ -13,7 +13,6 @@ from typing import Any
 import numpy as np
 import pytest
 
-from irldrive.config import differing_fields, to_dict
 from irldrive.data.visits import visits_from_trajectories
 from irldrive.errors import UserError
 from irldrive.experiment import load_experiment
@@ -23,8 +22,7 @@ from irldrive.irl.demos import demonstrations_mu
 from irldrive.irl.methods import REGISTRY, IRLProblem, get_method, method_names
 from irldrive.irl.methods.projection import projection_update
 from irldrive.rewards import LinearReward
-from irldrive.rl.config import DQNConfig
-from tests.small_configs import TINY_DQN
+from tests.small_configs import TINY_DQN_SETTINGS
 
 D = 208
 MU_E = np.zeros(D)
@@ -198,8 +196,7 @@ def test_the_core_and_the_methods_load_without_jax() -> None:
 
 # The run folder and the in-memory helper with irldrive's DQN, on tiny settings.
 
-TINY = [f"dqn.{k}={json.dumps(to_dict(TINY_DQN)[k])}" for k in differing_fields(TINY_DQN, DQNConfig())]
-TINY = [s for s in TINY if not s.startswith("dqn.total_steps=")]  # the loop sets it: irl.rl_iterations
+TINY = [*TINY_DQN_SETTINGS]  # without dqn.total_steps: the loop sets it from irl.rl_iterations
 TINY += ["dqn.validation_episodes=4", "sim.max_steps=60", "irl.iterations=2", "irl.rl_iterations=50"]
 TINY += ["irl.mu_episodes=4", "final.retrain=false"]
 

@@ -11,13 +11,10 @@ from irldrive.rl.monitor import read_metrics
 from irldrive.sim.params import SimParams
 from tests.small_configs import TINY_DQN_SETTINGS
 
-# The small config of test_rl_train, so the compiled chunk is shared with its sessions.
-SMALL = TINY_DQN_SETTINGS
-
 
 def _train(*args):
     argv = ["train", *args]
-    for s in SMALL:
+    for s in TINY_DQN_SETTINGS:  # test_rl_train's small DQN: its compiled chunk
         argv += ["--set", s]
     return main(argv)
 
