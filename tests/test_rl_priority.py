@@ -133,11 +133,11 @@ def test_importance_weights_and_the_priority_update():
 
 PARAMS = SimParams()
 PER = TINY_DQN  # prioritized, 5-step targets: the compiled chunk the other tiny sessions share
-assert PER.prioritized_replay and PER.n_step > 1
 
 
 def test_prioritized_session_is_deterministic_and_resumes_exactly(tmp_path):
     w = handmade_weights(PARAMS)
+    assert PER.prioritized_replay and PER.n_step > 1  # the n - 1 rows not yet drawable, below
     cfg = dataclasses.replace(PER, total_steps=1200)
     whole = train(cfg, w, PARAMS)
     again = train(cfg, w, PARAMS)
