@@ -54,7 +54,7 @@ def _count(fn: Callable[[], object]) -> list[str]:
 def test_random_scenarios_is_one_program() -> None:
     params = SimParams(max_cars=1)  # a shape no other test compiles
     programs = _count(lambda: random_scenarios(jax.random.key(0), 11, params))
-    assert programs.count("jit(random_scenarios)") == 1
+    assert programs.count("jit(_random_scenarios)") == 1
     assert len(programs) <= 4, programs  # with the key's own small programs
     assert _count(lambda: random_scenarios(jax.random.key(1), 11, params)) == []
 

@@ -37,6 +37,20 @@ def test_a_padded_greedy_rollout_drives_each_road_as_the_exact_batch_does(monkey
     assert int(exact.length.min()) < PARAMS.max_steps  # some road crashed: the episodes differ in length
 
 
+def test_a_padded_policy_rollout_drives_each_road_as_the_exact_batch_does(monkeypatch):
+    """`rollout_agent` pads any other policy's roads to a multiple of POLICY_ROLLOUT_BATCH (the
+    scripted expert's demonstrations, figures and evaluations share one program): bit for bit the
+    episodes of the exact batch."""
+    monkeypatch.setattr(rollouts, "POLICY_ROLLOUT_BATCH", 8)
+    k_init, k_run = jax.random.split(jax.random.key(4))
+    roads = random_scenarios(k_init, 5, PARAMS)
+    exact = jax.device_get(rollouts.rollout_episodes(random_policy, k_run, roads, PARAMS))
+    padded = rollouts.rollout_agent(random_policy, k_run, roads, PARAMS)
+    for field, a, b in zip(exact._fields, exact, padded, strict=True):
+        assert isinstance(b, np.ndarray) and b.shape == a.shape, field
+        np.testing.assert_array_equal(a, b, err_msg=field)
+
+
 def test_an_evaluation_pools_its_batches_and_is_deterministic():
     net = _net(5)
     ev = evaluate(net, PARAMS, episodes=6, seed=1, batch=3)

@@ -87,12 +87,16 @@ def _np_target(batch, w, online, target, gamma, double):
     return np.asarray(ys)
 
 
+def _bins(seed, shape, high=16):
+    """Random int32 test data, drawn by NumPy: `jax.random.randint` compiles a program per shape."""
+    return jnp.asarray(np.random.default_rng(seed).integers(0, high, shape), jnp.int32)
+
+
 def _random_batch(seed, rows, n):
-    k1, k2, k3 = jax.random.split(jax.random.key(seed), 3)
     return Batch(
-        bins=jax.random.randint(k1, (rows, 13), 0, 16),
-        actions=jax.random.randint(k2, (rows,), 0, 3),
-        next_bins=jax.random.randint(k3, (rows, n, 13), 0, 16),
+        bins=_bins(seed, (rows, 13)),
+        actions=_bins(seed + 1, (rows,), high=3),
+        next_bins=_bins(seed + 2, (rows, n, 13)),
         terminated=jnp.zeros((rows, n), bool),
         done=jnp.zeros((rows, n), bool),
     )
@@ -238,7 +242,7 @@ def test_loss_gradient_does_not_flow_into_the_target():
 
 def test_acting_is_greedy_at_epsilon_0_and_uniform_at_1():
     q = _net(2)
-    bins = jax.random.randint(jax.random.key(0), (2000, 13), 0, 16)
+    bins = _bins(0, (2000, 13))
     greedy = np.argmax(np.asarray(q.q_values_from_bins(bins)), axis=1)
     np.testing.assert_array_equal(act(jax.random.key(1), q, bins, jnp.float32(0.0)), greedy)
     counts = np.bincount(np.asarray(act(jax.random.key(1), q, bins, jnp.float32(1.0))), minlength=3)
@@ -254,7 +258,7 @@ def test_epsilon_falls_linearly_over_the_exploration_fraction():
 
 
 def test_reward_is_w_dot_phi_of_the_bins():
-    bins = jax.random.randint(jax.random.key(0), (5, 13), 0, 16)
+    bins = _bins(0, (5, 13))
     expected = features_from_bins(bins, 16) @ W.weights
     np.testing.assert_allclose(linear_reward(W.weights, bins, 16), expected, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(W(bins), expected, rtol=1e-5, atol=1e-6)
@@ -272,7 +276,7 @@ def test_network_shape_and_flops_match_the_paper():
 def test_gathered_first_layer_equals_the_dense_one_hot_product():
     """phi(bins) @ W1 + b1 = b1 + sum_k W1[16k + b_k], through the whole network."""
     q = _net(0, hidden=(16, 16))
-    bins = jax.random.randint(jax.random.key(3), (6, 13), 0, 16)
+    bins = _bins(3, (6, 13))
     np.testing.assert_allclose(
         q.q_values_from_bins(bins), _forward(_layers(q), _one_hot(bins))[0], rtol=1e-5, atol=1e-6
     )

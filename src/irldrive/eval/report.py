@@ -15,7 +15,7 @@ from irldrive.errors import UserError
 from irldrive.eval.collisions import LOST_SECONDS
 from irldrive.eval.evaluate import RunData, figure_scenarios, load_run
 from irldrive.eval.figures import margin_figure, scenario_paths_figure, weights_figure
-from irldrive.eval.rollouts import rollout_greedy
+from irldrive.eval.rollouts import rollout_agent, rollout_greedy
 from irldrive.eval.table1 import paper_table1, table1_markdown
 from irldrive.experiment import ExperimentConfig, experiment_to_dict
 from irldrive.experts.scripted import scripted_policy
@@ -35,7 +35,7 @@ from irldrive.runfiles import (
     irl_dir,
     iteration_dir,
 )
-from irldrive.sim.rollout import EpisodeBatch, rollout_episodes
+from irldrive.sim.rollout import EpisodeBatch
 from irldrive.sim.scenarios import SCENARIO_DESCRIPTIONS, SCENARIO_NAMES
 
 PAPER_COLLISION_RATE = 0.0
@@ -75,7 +75,7 @@ def loop_figures(run: RunData) -> dict[str, Path]:
     key, initial = figure_scenarios(config)
     steps = config.eval.figure_steps
     expert = _episode_arrays(
-        rollout_episodes(scripted_policy(config.demos.expert, config.sim), key, initial, config.sim), steps
+        rollout_agent(scripted_policy(config.demos.expert, config.sim), key, initial, config.sim), steps
     )
     shown = [i for i in config.eval.figure_iterations if i <= history.done] or [history.done]
     agents = {

@@ -9,7 +9,7 @@ an array argument instead and compiles once per simulator configuration and mult
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import partial
 from pathlib import Path
 from typing import NamedTuple
@@ -51,6 +51,28 @@ road and dropping them from the result, so that rollouts of 4, 200 or 256 roads 
 program. No result changes: a road's episode does not depend on the others' (its random stream is its
 index's share of the batch's key, and `split(key, n)[:m] == split(key, m)`; tested)."""
 
+POLICY_ROLLOUT_BATCH = 64
+"""`rollout_agent` pads the roads of any other policy to a multiple of this many, as ROLLOUT_BATCH
+does for greedy rollouts: the scripted expert's demonstrations (64 at a time), its Figure 3 paths
+(4 roads) and its evaluations then share one program. Smaller than ROLLOUT_BATCH because the scripted
+expert runs far slower per road than a Q-network's argmax."""
+
+
+def _padded_rollout(
+    rollout: Callable[[SimState], EpisodeBatch], initial: SimState, multiple: int
+) -> EpisodeBatch:
+    """`rollout(initial)` on the roads padded to a multiple of `multiple` with copies of the first,
+    as host (NumPy) arrays of the original roads."""
+    n = int(initial.t.shape[0])
+    padded = -(-n // multiple) * multiple
+    if padded != n:
+        # On the host: slicing the device arrays would compile a program per field and shape.
+        initial = jax.tree.map(
+            lambda a: np.concatenate([a, np.repeat(a[:1], padded - n, axis=0)]), jax.device_get(initial)
+        )
+    out = jax.device_get(rollout(initial))
+    return out if padded == n else jax.tree.map(lambda a: a[:n], out)
+
 
 @partial(jax.jit, static_argnames=("params",))
 def _rollout_greedy(q: QNetwork, key: jax.Array, initial: SimState, params: SimParams) -> EpisodeBatch:
@@ -63,23 +85,19 @@ def rollout_greedy(
     """`rollout_episodes(greedy_policy(q), key, initial, params)`, compiled once for every q, as host
     (NumPy) arrays. pad: run a multiple of ROLLOUT_BATCH roads (False: exactly the batch's, for a
     rollout whose program no other shares)."""
-    n = int(initial.t.shape[0])
-    padded = -(-n // ROLLOUT_BATCH) * ROLLOUT_BATCH if pad else n
-    if padded != n:
-        # On the host: slicing the device arrays would compile a program per field and shape.
-        initial = jax.tree.map(
-            lambda a: np.concatenate([a, np.repeat(a[:1], padded - n, axis=0)]), jax.device_get(initial)
-        )
-    out = jax.device_get(_rollout_greedy(q, key, initial, params))
-    return out if padded == n else jax.tree.map(lambda a: a[:n], out)
+    multiple = ROLLOUT_BATCH if pad else 1
+    return _padded_rollout(lambda roads: _rollout_greedy(q, key, roads, params), initial, multiple)
 
 
 def rollout_agent(agent: Agent, key: jax.Array, initial: SimState, params: SimParams) -> EpisodeBatch:
-    """One episode of `agent` from each initial road (a Q-network acts greedily)."""
+    """One episode of `agent` from each initial road (a Q-network acts greedily), as host (NumPy)
+    arrays; the roads are padded to a multiple of ROLLOUT_BATCH or POLICY_ROLLOUT_BATCH."""
     if isinstance(agent, QNetwork):
         return rollout_greedy(agent, key, initial, params)
     if callable(agent):
-        return jax.device_get(rollout_episodes(agent, key, initial, params))
+        return _padded_rollout(
+            lambda roads: rollout_episodes(agent, key, roads, params), initial, POLICY_ROLLOUT_BATCH
+        )
     raise TypeError(f"expected a QNetwork or a Policy, got {type(agent).__name__}")
 
 

@@ -12,12 +12,11 @@ from collections.abc import Callable
 from typing import Any
 
 import jax
-import numpy as np
 
 from irldrive.data.trajectories import Trajectories
+from irldrive.eval.rollouts import rollout_agent
 from irldrive.experts.scripted import ScriptedStyle, scripted_policy
 from irldrive.sim.params import SimParams
-from irldrive.sim.rollout import rollout_episodes
 from irldrive.sim.scenarios import random_scenarios
 
 DEFAULT_CHUNK = 64
@@ -49,9 +48,9 @@ def scripted_demonstrations(
     parts = []
     for c in range(math.ceil(episodes / chunk)):
         k_init, k_run = jax.random.split(jax.random.fold_in(key, c))
-        batch = rollout_episodes(policy, k_run, random_scenarios(k_init, chunk, params), params)
+        batch = rollout_agent(policy, k_run, random_scenarios(k_init, chunk, params), params)
         n = min(chunk, episodes - c * chunk)
-        batch = jax.tree.map(lambda a, n=n: np.asarray(a)[:n], batch)  # on the host: no program per leaf
+        batch = jax.tree.map(lambda a, n=n: a[:n], batch)  # host arrays: no program per leaf
         parts.append(Trajectories.from_episode_batch(batch, params, scripted_source(style), seed))
         if on_chunk is not None:
             on_chunk(n)

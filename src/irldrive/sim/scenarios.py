@@ -12,6 +12,7 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from irldrive.sim.core import reset
 from irldrive.sim.params import SimParams
@@ -74,11 +75,27 @@ def fixed_scenario(name: str, params: SimParams) -> SimState:
     )
 
 
-# Compiled (once per n and params): run op by op, the reset's few hundred small operations would
-# each compile a program of their own in every process.
-@partial(jax.jit, static_argnums=(1, 2))
+SCENARIO_BATCH = 64
+"""`random_scenarios` draws a multiple of this many roads and keeps the first n, so that draws of 5,
+16 or 64 roads share one compiled program. No road changes: road i is reset from its own key, and
+`split(key, m)[:n] == split(key, n)` (tested)."""
+
+
 def random_scenarios(key: jax.Array, n: int, params: SimParams) -> SimState:
-    """n seeded random initial states, batched along a leading axis of every leaf."""
+    """n seeded random initial states, batched along a leading axis of every leaf (host arrays where
+    n is not a multiple of SCENARIO_BATCH)."""
+    drawn = -(-n // SCENARIO_BATCH) * SCENARIO_BATCH
+    roads = _random_scenarios(key, drawn, params)
+    if drawn == n:
+        return roads
+    # Cut on the host: slicing on the device would compile a program per leaf and n.
+    return jax.tree.map(lambda a: np.asarray(a)[:n], roads)
+
+
+# Compiled (once per multiple of SCENARIO_BATCH and params): run op by op, the reset's few hundred
+# small operations would each compile a program of their own in every process.
+@partial(jax.jit, static_argnums=(1, 2))
+def _random_scenarios(key: jax.Array, n: int, params: SimParams) -> SimState:
     return jax.vmap(lambda k: reset(k, params))(jax.random.split(key, n))
 
 

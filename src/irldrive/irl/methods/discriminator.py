@@ -43,10 +43,16 @@ def gradient_penalty(
     return jnp.mean((jnp.linalg.norm(grads, axis=-1) - 1.0) ** 2)
 
 
+MIN_PADDED_STATES = 1 << 14
+"""The states of each side are padded to a power of two of at least this many: the pooled history
+grows every iteration, and each new size would compile the training again. Padding draws nothing
+(zero weight) and costs one more step of the binary search per draw."""
+
+
 def _padded(visits: Visits) -> tuple[jax.Array, jax.Array]:
     """(bins, cumulative weights) padded with zero weight to a power of two (few compilations)."""
     n = visits.weights.shape[0]
-    size = 1 << max(int(np.ceil(np.log2(max(n, 1)))), 4)
+    size = max(1 << int(np.ceil(np.log2(max(n, 1)))), MIN_PADDED_STATES)
     bins = np.zeros((size, visits.bins.shape[1]), np.int32)
     bins[:n] = visits.bins
     weights = np.zeros(size, np.float64)
@@ -73,7 +79,9 @@ def _train(
     def draw(key: jax.Array, side: tuple[jax.Array, jax.Array]) -> jax.Array:
         bins, cdf = side
         u = jax.random.uniform(key, (batch,)) * cdf[-1]
-        return bins[jnp.minimum(jnp.searchsorted(cdf, u, side="right"), bins.shape[0] - 1)]
+        # u can round up to cdf[-1]: keep it on the last state of positive weight, not the padding
+        last = jnp.searchsorted(cdf, cdf[-1], side="left")
+        return bins[jnp.minimum(jnp.searchsorted(cdf, u, side="right"), last)]
 
     def body(
         carry: tuple[QNetwork, optax.OptState], k: jax.Array
