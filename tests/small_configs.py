@@ -3,6 +3,7 @@
 import json
 
 from irldrive.config import differing_fields, to_dict
+from irldrive.groundtruth.settings import load_config
 from irldrive.rl.config import DQNConfig
 
 TINY_DQN = DQNConfig(
@@ -28,3 +29,18 @@ TINY_DQN_SETTINGS = [
 """TINY_DQN but its budget (the command's --steps), as `--set` arguments over `irldrive train`'s DQN
 (configs/dqn/train.toml, `DQNConfig()`): a command run with them compiles the same training chunk
 as a `train(TINY_DQN, ...)` call."""
+
+
+def every_dqn_field(config: DQNConfig) -> list[str]:
+    """Every field of `config` but its budget as `--set dqn.field=value` arguments: the same DQN
+    whichever entry point's preset they are laid over."""
+    return [f"dqn.{k}={json.dumps(v)}" for k, v in to_dict(config).items() if k != "total_steps"]
+
+
+_BENCHMARK_QUICK = load_config(None, [], quick=True)[0]
+BENCHMARK_QUICK_SETTINGS = [
+    *every_dqn_field(_BENCHMARK_QUICK.dqn),
+    f"sim.max_steps={_BENCHMARK_QUICK.sim.max_steps}",
+]
+"""The IRL step's DQN and the road length of `benchmark-irl --quick`, as `--set` arguments: a test
+that trains with them compiles no training chunk or rollout of its own beside the quick benchmark's."""

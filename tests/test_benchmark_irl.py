@@ -35,6 +35,7 @@ from irldrive.reward_net import RewardNet
 from irldrive.rewards import load_reward
 from irldrive.rl.network import init_q_network
 from irldrive.sim.params import SimParams
+from tests.small_configs import BENCHMARK_QUICK_SETTINGS
 
 KEYS = {"method", "demos", "score", "score_ci95", "collision_rate", "feature_gap", "epic", "seconds"}
 TRANSFER_KEYS = {
@@ -154,9 +155,8 @@ def test_train_on_the_reward_network_of_an_adversarial_run(quick_run, capsys) ->
         pytest.skip("needs the end-to-end run of this module")
     out = root / "on_the_reward_net"
     argv = ["train", "--reward-net", str(loop), "--steps", "400", "--out", str(out), "--eval-episodes", "0"]
-    small = ["dqn.hidden=[32, 32]", "dqn.n_envs=8", "dqn.learning_starts=200", "dqn.buffer_size=4096"]
-    small += ["dqn.batch_size=32", "dqn.chunk_steps=400"]
-    argv += [*(a for s in small for a in ("--set", s)), "--no-progress"]
+    # the quick benchmark's DQN and roads: the chunk of its adversarial runs' RL steps, compiled once
+    argv += [*(a for s in BENCHMARK_QUICK_SETTINGS for a in ("--set", s)), "--no-progress"]
     assert main(argv) == 0
     learned = sorted((loop / "iterations").glob("*/reward_net.npz"))[-1]
     a, b = (load_reward(f, SimParams()) for f in (learned, out / "reward_net.npz"))

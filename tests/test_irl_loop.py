@@ -22,7 +22,7 @@ from irldrive.irl.demos import demonstrations_mu
 from irldrive.irl.methods import REGISTRY, IRLProblem, get_method, method_names
 from irldrive.irl.methods.projection import projection_update
 from irldrive.rewards import LinearReward
-from tests.small_configs import TINY_DQN_SETTINGS
+from tests.small_configs import BENCHMARK_QUICK_SETTINGS
 
 D = 208
 MU_E = np.zeros(D)
@@ -196,8 +196,9 @@ def test_the_core_and_the_methods_load_without_jax() -> None:
 
 # The run folder and the in-memory helper with irldrive's DQN, on tiny settings.
 
-TINY = [*TINY_DQN_SETTINGS]  # without dqn.total_steps: the loop sets it from irl.rl_iterations
-TINY += ["dqn.validation_episodes=4", "sim.max_steps=60", "irl.iterations=2", "irl.rl_iterations=50"]
+# benchmark-irl --quick's DQN and roads, without dqn.total_steps (the loop sets it from rl_iterations)
+TINY = [*BENCHMARK_QUICK_SETTINGS]
+TINY += ["dqn.validation_episodes=4", "irl.iterations=2", "irl.rl_iterations=50"]
 TINY += ["irl.mu_episodes=4", "final.retrain=false"]
 
 

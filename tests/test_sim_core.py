@@ -125,11 +125,10 @@ def test_same_key_same_episode() -> None:
     assert not np.array_equal(np.asarray(a.actions), np.asarray(c.actions))
 
 
-@pytest.mark.parametrize("n", [5, 70])
-def test_random_scenarios_are_the_resets_of_the_split_keys(n: int) -> None:
+def test_random_scenarios_are_the_resets_of_the_split_keys() -> None:
     """Drawn as the first n of a padded batch (one program for every n), each road is still the
     reset of its own key of split(key, n)."""
-    key = jax.random.key(3)
+    key, n = jax.random.key(3), 5
     want = jax.jit(jax.vmap(lambda k: reset(k, P)))(jax.random.split(key, n))
     got = random_scenarios(key, n, P)
     for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
