@@ -274,7 +274,7 @@ def test_irl_with_the_adversarial_method_trains_the_final_agent_on_its_reward_ne
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     demos = tmp_path / "demos.npz"
-    assert main(["demos", "--episodes", "2", "--seed", "0", "--out", str(demos)]) == 0
+    assert main(["demos", "--episodes", "2", "--config", "configs/quick.toml", "--out", str(demos)]) == 0
     out = tmp_path / "adv"
     argv = ["irl", "--demos", str(demos), "--config", "configs/quick.toml", "--out", str(out)]
     assert main([*argv, "--set", "irl.method=adversarial", "--set", "irl.iterations=2"]) == 0
@@ -290,3 +290,6 @@ def test_the_benchmarks_quick_expert_shares_the_irl_steps_dqn() -> None:
     config, bench = load_config(None, [], quick=True)
     assert bench.expert == dataclasses.replace(config.dqn, total_steps=bench.expert.total_steps)
     assert bench.expert.total_steps == 1600 and config.irl.rl_iterations == 50
+    # ... and `reproduce --quick` drives the same DQN on the same roads (one chunk for the suite)
+    quick = load_experiment(None, quick_overrides())
+    assert quick.dqn == config.dqn and quick.sim == config.sim
