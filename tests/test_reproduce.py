@@ -261,10 +261,13 @@ def test_irl_refuses_missing_or_mismatched_demonstrations(
     assert main(["irl", "--demos", str(tmp_path / "none.npz"), "--out", str(tmp_path / "a")]) == 2
     assert "no such demonstrations file" in capsys.readouterr().err
     demos = tmp_path / "demos.npz"
-    assert main(["demos", "--episodes", "2", "--seed", "0", "--out", str(demos)]) == 0
+    quick = ["--config", "configs/quick.toml"]  # its 60-step roads: a fifth of the paper's rollout
+    assert main(["demos", "--episodes", "2", *quick, "--out", str(demos)]) == 0
     assert Trajectories.load(demos).n_episodes == 2
     capsys.readouterr()
-    code = main(["irl", "--demos", str(demos), "--out", str(tmp_path / "b"), "--set", "sim.max_cars=1"])
+    code = main(
+        ["irl", "--demos", str(demos), *quick, "--out", str(tmp_path / "b"), "--set", "sim.max_cars=1"]
+    )
     err = capsys.readouterr().err.strip()
     assert code == 2 and "max_cars" in err and err.count("\n") == 0
     assert not (tmp_path / "b" / "irl").exists()
