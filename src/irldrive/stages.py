@@ -191,9 +191,14 @@ class FinalAgentBeside:
             log(f"final agent: the second process ended with exit code {code}; continuing it here")
 
     def stop(self) -> None:
-        """End the process if it still runs: asked as Ctrl-C would (a session writes its checkpoint),
-        then terminated after 10 s."""
+        """End the process if it still runs. Training, it is asked as Ctrl-C would (a session writes
+        its checkpoint), then terminated after 10 s; still waiting for w(N), it has nothing to keep
+        and is terminated at once (a SIGINT that lands while it loads JAX can be lost, docs/commands.md)."""
         if self.process.poll() is not None:
+            return
+        if not self.weights.exists():
+            self.process.terminate()
+            self.process.wait()
             return
         self.process.send_signal(signal.SIGINT)
         try:
