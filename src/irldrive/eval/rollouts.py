@@ -53,8 +53,8 @@ index's share of the batch's key, and `split(key, n)[:m] == split(key, m)`; test
 
 POLICY_ROLLOUT_BATCH = 64
 """`rollout_agent` pads the roads of any other policy to a multiple of this many, as ROLLOUT_BATCH
-does for greedy rollouts: the scripted expert's demonstrations (64 at a time), its Figure 3 paths
-(4 roads) and its evaluations then share one program. Smaller than ROLLOUT_BATCH because the scripted
+does for greedy rollouts: the scripted expert's Figure 3 paths (4 roads) and small evaluations share
+the program of its demonstrations (64 at a time). Smaller than ROLLOUT_BATCH because the scripted
 expert runs far slower per road than a Q-network's argmax."""
 
 
