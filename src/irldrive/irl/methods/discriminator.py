@@ -46,7 +46,7 @@ def gradient_penalty(
 MIN_PADDED_STATES = 1 << 14
 """The states of each side are padded to a power of two of at least this many: the pooled history
 grows every iteration, and each new size would compile the training again. Padding draws nothing
-(zero weight) and costs one more step of the binary search per draw."""
+(zero weight) and costs a few more steps of the binary search per draw."""
 
 
 def _padded(visits: Visits) -> tuple[jax.Array, jax.Array]:
