@@ -39,8 +39,8 @@ def test_a_padded_greedy_rollout_drives_each_road_as_the_exact_batch_does(monkey
 
 def test_a_padded_policy_rollout_drives_each_road_as_the_exact_batch_does(monkeypatch):
     """`rollout_agent` pads any other policy's roads to a multiple of POLICY_ROLLOUT_BATCH (the
-    scripted expert's demonstrations, figures and evaluations share one program): bit for bit the
-    episodes of the exact batch."""
+    scripted expert's figure roads and small evaluations share its demonstrations' program): bit
+    for bit the episodes of the exact batch."""
     monkeypatch.setattr(rollouts, "POLICY_ROLLOUT_BATCH", 8)
     k_init, k_run = jax.random.split(jax.random.key(4))
     roads = random_scenarios(k_init, 5, PARAMS)
