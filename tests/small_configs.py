@@ -38,9 +38,16 @@ def every_dqn_field(config: DQNConfig) -> list[str]:
 
 
 _BENCHMARK_QUICK = load_config(None, [], quick=True)[0]
+QUICK_DISCRIMINATOR = _BENCHMARK_QUICK.irl.adversarial
+"""The adversarial method's discriminator of the quick runs (`[irl.adversarial]` of both quick configs)."""
 BENCHMARK_QUICK_SETTINGS = [
     *every_dqn_field(_BENCHMARK_QUICK.dqn),
     f"sim.max_steps={_BENCHMARK_QUICK.sim.max_steps}",
 ]
 """The IRL step's DQN and the road length of `benchmark-irl --quick`, as `--set` arguments: a test
 that trains with them compiles no training chunk or rollout of its own beside the quick benchmark's."""
+
+QUICK_DISCRIMINATOR_SETTINGS = [
+    f"irl.adversarial.{k}={json.dumps(v)}" for k, v in to_dict(_BENCHMARK_QUICK.irl.adversarial).items()
+]
+"""QUICK_DISCRIMINATOR as `--set` arguments of an experiment (`irldrive train` reads no [irl])."""

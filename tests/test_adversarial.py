@@ -27,6 +27,7 @@ from irldrive.reward_net import RewardNet, init_reward_net
 from irldrive.rewards import LinearReward, StateReward, load_reward, save_reward, state_rewards
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import random_policy
+from tests.small_configs import QUICK_DISCRIMINATOR
 
 PARAMS = SimParams()
 RNG = np.random.default_rng(0)
@@ -66,9 +67,9 @@ def test_the_adversarial_method_runs_in_the_core_and_its_history_keeps_the_state
     """Fake policies are their mus and states; the method's rewards tell expert states from the rest."""
     expert = _visits(400, 16)
     policies = [_visits(300, 6) for _ in range(4)]
-    method = get_method(
-        "adversarial", IRLProblem(iterations=3, seed=3)
-    )  # the default settings, as every IRL run
+    # the quick runs' discriminator (200 steps of 128 states): one program beside theirs
+    method = get_method("adversarial", IRLProblem(iterations=3, seed=3), QUICK_DISCRIMINATOR)
+    assert method.settings == QUICK_DISCRIMINATOR  # type: ignore[attr-defined]
 
     def rl_step(i: int, reward: StateReward) -> int:
         assert isinstance(reward, RewardNet)

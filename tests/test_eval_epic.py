@@ -10,7 +10,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from irldrive.eval.epic import coverage_states, epic_distance, linear_epic, state_rewards
+from irldrive.eval.epic import CONSTANT_TOLERANCE, coverage_states, epic_distance, linear_epic, state_rewards
 from irldrive.sim.params import SimParams
 from irldrive.sim.rollout import EpisodeBatch
 
@@ -40,6 +40,8 @@ def test_a_hand_computed_linear_case() -> None:
 @given(rewards, st.floats(1e-3, 1e3), st.floats(-1e3, 1e3))
 def test_positive_scale_and_a_constant_leave_the_distance_zero(r: np.ndarray, c: float, shift: float) -> None:
     assume(np.ptp(r) > 1e-3)
+    # ... and c r + shift not constant by CONSTANT_TOLERANCE (a spread of 1e-6 on a shift of 528 is)
+    assume(c * np.ptp(r) > 1e3 * CONSTANT_TOLERANCE * np.linalg.norm(c * r + shift))
     assert epic_distance(r, c * r + shift) == pytest.approx(0.0, abs=1e-6)
     assert epic_distance(r, -c * r + shift) == pytest.approx(1.0, abs=1e-6)  # a negated reward
 

@@ -22,7 +22,7 @@ from irldrive.irl.demos import demonstrations_mu
 from irldrive.irl.methods import REGISTRY, IRLProblem, get_method, method_names
 from irldrive.irl.methods.projection import projection_update
 from irldrive.rewards import LinearReward
-from tests.small_configs import BENCHMARK_QUICK_SETTINGS
+from tests.small_configs import BENCHMARK_QUICK_SETTINGS, QUICK_DISCRIMINATOR_SETTINGS
 
 D = 208
 MU_E = np.zeros(D)
@@ -164,6 +164,17 @@ def test_the_registry_knows_the_four_methods_and_names_them_on_a_typo() -> None:
     assert str(err.value) == "unknown IRL method 'foo' (known: adversarial, max_margin, mwal, projection)"
 
 
+def test_a_method_reads_its_own_settings_from_the_table_of_its_name() -> None:
+    config = load_experiment(None, ["irl.method=adversarial", "irl.adversarial.steps=7"])
+    assert loop.irl_method(config).settings.steps == 7  # type: ignore[attr-defined]
+    assert get_method("adversarial").settings.steps == 1500  # type: ignore[attr-defined]  # the default
+    projection = load_experiment(None, ["irl.adversarial.steps=7"])  # a table the method does not read
+    assert projection.irl.method_settings() is None and not hasattr(loop.irl_method(projection), "settings")
+    for bad, message in (("steps=0", "steps must be an integer >= 1"), ("stepz=3", "unknown key 'stepz'")):
+        with pytest.raises(UserError, match=rf"irl\.adversarial: {message}"):
+            load_experiment(None, [f"irl.adversarial.{bad}"])
+
+
 def test_the_final_policy_needs_a_trained_policy() -> None:
     h = _learn(ScriptedRL(), iterations=0).history
     assert h.done == 0
@@ -196,8 +207,8 @@ def test_the_core_and_the_methods_load_without_jax() -> None:
 
 # The run folder and the in-memory helper with irldrive's DQN, on tiny settings.
 
-# benchmark-irl --quick's DQN and roads, without dqn.total_steps (the loop sets it from rl_iterations)
-TINY = [*BENCHMARK_QUICK_SETTINGS]
+# benchmark-irl --quick's DQN, roads and discriminator, without dqn.total_steps (the loop sets it from rl_iterations)
+TINY = [*BENCHMARK_QUICK_SETTINGS, *QUICK_DISCRIMINATOR_SETTINGS]
 TINY += ["dqn.validation_episodes=4", "irl.iterations=2", "irl.rl_iterations=50"]
 TINY += ["irl.mu_episodes=4", "final.retrain=false"]
 

@@ -295,4 +295,8 @@ def test_the_benchmarks_quick_expert_shares_the_irl_steps_dqn() -> None:
     assert bench.expert.total_steps == 1600 and config.irl.rl_iterations == 50
     # ... and `reproduce --quick` drives the same DQN on the same roads (one chunk for the suite)
     quick = load_experiment(None, quick_overrides())
-    assert quick.dqn == config.dqn and quick.sim == config.sim
+    assert (
+        quick.dqn == config.dqn
+        and quick.sim == config.sim
+        and quick.irl.adversarial == config.irl.adversarial
+    )

@@ -19,6 +19,7 @@ from irldrive.config import apply_overrides, from_dict, preset, read_toml, to_di
 from irldrive.errors import UserError
 from irldrive.experts.scripted import ScriptedStyle
 from irldrive.irl.methods import get_method, method_names
+from irldrive.irl.methods.adversarial import DiscriminatorSettings
 from irldrive.rl.config import DQNConfig
 from irldrive.sim.params import SimParams
 
@@ -83,6 +84,13 @@ class IRLConfig:
     (no single reward, so `final.retrain = false`)."""
     seed: int = 1
     """Seed of pi(0), the RL steps and the rollouts for mu(i) (the demos use their own)."""
+    adversarial: DiscriminatorSettings = field(default_factory=DiscriminatorSettings)
+    """The adversarial method's discriminator (`[irl.adversarial]`): a table of settings of its own
+    per method that has some; the other methods do not read it."""
+
+    def method_settings(self) -> object | None:
+        """The chosen method's own settings (its table of the same name), or None if it has none."""
+        return {"adversarial": self.adversarial}.get(self.method)
 
     def __post_init__(self) -> None:
         _check_method(self.method)

@@ -45,7 +45,7 @@ def irl_method(config: ExperimentConfig) -> IRLMethod:
         n_bins=config.sim.n_bins,
         seed=config.irl.seed,
     )
-    return get_method(config.irl.method, problem)
+    return get_method(config.irl.method, problem, config.irl.method_settings())
 
 
 def rl_step_dqn(config: ExperimentConfig) -> DQNConfig:

@@ -29,7 +29,8 @@ if TYPE_CHECKING:  # JAX loads when the method first updates (the registry loads
 
 @dataclass(frozen=True)
 class DiscriminatorSettings:
-    """How the discriminator is trained at each update (`irldrive.irl.methods.discriminator`)."""
+    """How the discriminator is trained at each update (`irldrive.irl.methods.discriminator`): the
+    `[irl.adversarial]` table of a config."""
 
     hidden: tuple[int, ...] = (64, 64)
     """Its hidden ReLU layers."""
@@ -43,6 +44,25 @@ class DiscriminatorSettings:
     gradient_penalty: float = 10.0
     """lambda of the gradient penalty lambda E[(||grad_phi f|| - 1)^2] at points between expert and
     policy features (Gulrajani et al. 2017, as Discriminator-Actor-Critic uses it; 0: none)."""
+
+    def __post_init__(self) -> None:
+        def count(value: object) -> bool:
+            return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
+        object.__setattr__(self, "hidden", tuple(self.hidden))
+        if not self.hidden or not all(count(n) for n in self.hidden):
+            raise ValueError(f"hidden must be a non-empty list of positive integers, got {list(self.hidden)}")
+        for name in ("steps", "batch"):
+            if not count(getattr(self, name)):
+                raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
+        if isinstance(self.learning_rate, bool) or not (
+            isinstance(self.learning_rate, int | float) and self.learning_rate > 0
+        ):
+            raise ValueError(f"learning_rate must be a positive number, got {self.learning_rate!r}")
+        for name in ("weight_decay", "gradient_penalty"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, int | float) and value >= 0):
+                raise ValueError(f"{name} must be a number >= 0, got {value!r}")
 
 
 @dataclass(frozen=True)
