@@ -19,13 +19,14 @@ PARAMS = SimParams(max_steps=60)
 
 
 def _net(seed: int):  # type: ignore[no-untyped-def]
-    return init_q_network(jax.random.key(seed), n_features=208, n_actions=3, hidden=(16,), n_bins=16)
+    # the quick runs' network shape: their greedy rollout programs
+    return init_q_network(jax.random.key(seed), n_features=208, n_actions=3, hidden=(32, 32), n_bins=16)
 
 
-def test_a_padded_greedy_rollout_drives_each_road_as_the_exact_batch_does(monkeypatch):
+def test_a_padded_greedy_rollout_drives_each_road_as_the_exact_batch_does():
     """`rollout_greedy` pads the batch to a multiple of ROLLOUT_BATCH so that the run's rollouts share
-    one program; the padding must not change any road's episode, bit for bit."""
-    monkeypatch.setattr(rollouts, "ROLLOUT_BATCH", 8)
+    one program; the padding must not change any road's episode, bit for bit. (The padded program is
+    the quick runs' evaluation rollout.)"""
     net = _net(2)
     k_init, k_run = jax.random.split(jax.random.key(9))
     roads = random_scenarios(k_init, 5, PARAMS)
@@ -37,11 +38,10 @@ def test_a_padded_greedy_rollout_drives_each_road_as_the_exact_batch_does(monkey
     assert int(exact.length.min()) < PARAMS.max_steps  # some road crashed: the episodes differ in length
 
 
-def test_a_padded_policy_rollout_drives_each_road_as_the_exact_batch_does(monkeypatch):
+def test_a_padded_policy_rollout_drives_each_road_as_the_exact_batch_does():
     """`rollout_agent` pads any other policy's roads to a multiple of POLICY_ROLLOUT_BATCH (the
     scripted expert's figure roads and small evaluations share its demonstrations' program): bit
-    for bit the episodes of the exact batch."""
-    monkeypatch.setattr(rollouts, "POLICY_ROLLOUT_BATCH", 8)
+    for bit the episodes of the exact batch. (The padded program is the quick runs' random rollout.)"""
     k_init, k_run = jax.random.split(jax.random.key(4))
     roads = random_scenarios(k_init, 5, PARAMS)
     exact = jax.device_get(rollouts.rollout_episodes(random_policy, k_run, roads, PARAMS))

@@ -316,9 +316,10 @@ def test_dense_training_traffic_fills_the_training_roads_only():
     assert cfg.training_params(sparse) == dataclasses.replace(sparse, spawn_probability=1.0)
     assert plain.training_params(sparse) is sparse
     dense_run = train(cfg, W, sparse)
-    plain_run = train(plain, W, sparse)
-    # passed cars leave their slot until they respawn ahead, so not every slot is full at every step
+    # passed cars leave their slot until they respawn ahead, so not every slot is full at every step;
+    # the plain session trains on `sparse` itself, whose roads hold a car in about 30% of the slots
     assert float(np.mean(np.asarray(dense_run.state.env.car_active))) > 0.6
-    assert float(np.mean(np.asarray(plain_run.state.env.car_active))) < 0.5
+    sparse_roads = random_scenarios(jax.random.key(0), 64, sparse)
+    assert float(np.mean(np.asarray(sparse_roads.car_active))) < 0.5
     with pytest.raises(ValueError, match="dense_training_traffic"):
         dataclasses.replace(SMALL, dense_training_traffic=1)
