@@ -143,11 +143,12 @@ def test_a_short_run_learns_to_keep_off_the_walls():
     key = jax.random.key(42)
     initial = random_scenarios(key, 100, PARAMS)
     random_rate = float(np.mean(np.asarray(rollout_episodes(random_policy, key, initial, PARAMS).collision)))
-    cfg = dataclasses.replace(SMALL, total_steps=48_000)  # SMALL's compiled chunk: only the budget differs
+    cfg = dataclasses.replace(SMALL, total_steps=16_000)  # SMALL's compiled chunk: only the budget differs
     result = train(cfg, W, PARAMS)
     trained = evaluate(result.q_network, PARAMS, episodes=100, seed=42)
     assert random_rate > 0.95
-    assert trained.collision_rate < 0.6 and trained.lengths.mean() > 150
+    # 16,000 env steps: 8-12% over training seeds 0-2 (4-8% at 48,000)
+    assert trained.collision_rate < 0.4 and trained.lengths.mean() > 200
 
 
 def test_bad_weights_are_one_line_user_errors():
