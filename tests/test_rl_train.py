@@ -141,7 +141,7 @@ def test_warm_start_continues_the_learner_in_a_new_session():
 def test_a_short_run_learns_to_keep_off_the_walls():
     """Random steering hits a wall in almost every episode; a few seconds of training mostly does not."""
     key = jax.random.key(42)
-    initial = random_scenarios(key, 100, PARAMS)
+    initial = random_scenarios(key, 64, PARAMS)  # 64 roads: a rollout other tests compile too
     random_rate = float(np.mean(np.asarray(rollout_episodes(random_policy, key, initial, PARAMS).collision)))
     cfg = dataclasses.replace(SMALL, total_steps=16_000)  # SMALL's compiled chunk: only the budget differs
     result = train(cfg, W, PARAMS)

@@ -116,7 +116,7 @@ def test_truncation_at_max_steps() -> None:
 
 
 def test_same_key_same_episode() -> None:
-    init = random_scenarios(jax.random.key(5), 4, P)
+    init = random_scenarios(jax.random.key(5), 64, P)  # 64 roads: a rollout other tests compile too
     a = rollout_episodes(random_policy, jax.random.key(9), init, P)
     b = rollout_episodes(random_policy, jax.random.key(9), init, P)
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
@@ -179,11 +179,12 @@ def test_fixed_scenarios_are_as_described() -> None:
 def test_a_fixed_scenarios_empty_slots_stay_empty() -> None:
     """The empty road stays empty for a whole episode; in the one-car scenario only that car's slot
     ever holds a car (until the agent leaves it behind, it is the scenario's car)."""
-    init = stack_states([fixed_scenario(n, P) for n in ("empty_road", "car_next_lane")])
+    init = stack_states([fixed_scenario(n, P) for n in SCENARIO_NAMES])  # the bookkeeping's batch
     b = rollout_episodes(straight_policy, jax.random.key(3), init, P)
     active = np.asarray(b.car_active)
-    assert int(b.length[0]) == P.max_steps and not active[0].any()
-    assert not active[1, :, 1].any()
+    empty, one_car = SCENARIO_NAMES.index("empty_road"), SCENARIO_NAMES.index("car_next_lane")
+    assert int(b.length[empty]) == P.max_steps and not active[empty].any()
+    assert not active[one_car, :, 1].any()
 
 
 @pytest.mark.parametrize(
