@@ -84,7 +84,8 @@ def _run_steps(state, w, n, params):
 def test_a_collision_is_stored_as_terminal_with_the_true_state_reached():
     # Start lane 2 on an empty road, but put every road's car 0.95 m from the right wall heading into
     # it: the first step hits the wall. The fresh road after the reset sees the wall 10 m to its right.
-    params = SimParams(max_cars=0, start_lane=2)
+    # (The time-limit test's roads: one compiled vector step for both.)
+    params = SimParams(max_cars=0, start_lane=2, max_steps=3)
     state = init_train_state(CFG, params)
     env = state.env._replace(ego_y=jnp.full(4, 1.4), ego_heading=jnp.full(4, -0.3))
     state = state._replace(env=env, obs_bins=jax.vmap(lambda s: observe(s, params).bins)(env))
