@@ -170,7 +170,11 @@ def test_a_method_reads_its_own_settings_from_the_table_of_its_name() -> None:
     assert get_method("adversarial").settings.steps == 1500  # type: ignore[attr-defined]  # the default
     projection = load_experiment(None, ["irl.adversarial.steps=7"])  # a table the method does not read
     assert projection.irl.method_settings() is None and not hasattr(loop.irl_method(projection), "settings")
-    for bad, message in (("steps=0", "steps must be an integer >= 1"), ("stepz=3", "unknown key 'stepz'")):
+    for bad, message in (
+        ("steps=0", "steps must be an integer >= 1"),
+        ("learning_rate=inf", "learning_rate must be a positive number"),
+        ("stepz=3", "unknown key 'stepz'"),
+    ):
         with pytest.raises(UserError, match=rf"irl\.adversarial: {message}"):
             load_experiment(None, [f"irl.adversarial.{bad}"])
 

@@ -11,17 +11,29 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import math
 import tomllib
 import types
 import typing
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypeGuard, TypeVar
 
 import tomli_w
 
 from irldrive.errors import UserError
 
 T = TypeVar("T")
+
+
+def is_int(value: object) -> TypeGuard[int]:
+    """An int that is not a bool, for the configs' own checks (TOML's true is no count)."""
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def is_number(value: object) -> TypeGuard[float]:
+    """A finite int or float that is not a bool (TOML can spell inf and nan)."""
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
 
 SHIPPED_CONFIGS = Path(__file__).resolve().parent / "configs"
 """The configs that ship with irldrive, as package data: paper.toml, typed_sensors.toml, quick.toml

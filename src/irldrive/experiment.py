@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from irldrive.config import apply_overrides, from_dict, preset, read_toml, to_dict
+from irldrive.config import apply_overrides, from_dict, is_int, preset, read_toml, to_dict
 from irldrive.errors import UserError
 from irldrive.experts.scripted import ScriptedStyle
 from irldrive.irl.methods import get_method, method_names
@@ -35,7 +35,7 @@ def final_agent_dqn() -> DQNConfig:
 
 
 def _positive_int(value: object) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+    return is_int(value) and value >= 1
 
 
 def _check_method(name: str) -> None:

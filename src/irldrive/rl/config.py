@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+from irldrive.config import is_int, is_number
 from irldrive.sim.params import SimParams
 
 
@@ -102,7 +103,7 @@ class DQNConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.hidden, tuple):
             object.__setattr__(self, "hidden", tuple(self.hidden))
-        if not self.hidden or not all(_is_int(h) and h >= 1 for h in self.hidden):
+        if not self.hidden or not all(is_int(h) and h >= 1 for h in self.hidden):
             raise ValueError(f"hidden must be a non-empty list of positive integers, got {list(self.hidden)}")
         for name in (
             "n_envs",
@@ -117,21 +118,21 @@ class DQNConfig:
             "n_step",
         ):
             value = getattr(self, name)
-            if not (_is_int(value) and value >= 1):
+            if not (is_int(value) and value >= 1):
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        if not (_is_int(self.validation_episodes) and self.validation_episodes >= 0):
+        if not (is_int(self.validation_episodes) and self.validation_episodes >= 0):
             raise ValueError(f"validation_episodes must be an integer >= 0, got {self.validation_episodes!r}")
-        if not (_is_float(self.snapshot_average) and 0.0 <= self.snapshot_average <= 1.0):
+        if not (is_number(self.snapshot_average) and 0.0 <= self.snapshot_average <= 1.0):
             raise ValueError(f"snapshot_average must lie in [0, 1], got {self.snapshot_average!r}")
         if self.validation_metric not in ("return", "collisions"):
             raise ValueError(
                 f"validation_metric must be 'return' or 'collisions', got {self.validation_metric!r}"
             )
-        if not _is_int(self.validation_seed):
+        if not is_int(self.validation_seed):
             raise ValueError(f"validation_seed must be an integer, got {self.validation_seed!r}")
-        if not (_is_int(self.learning_starts) and self.learning_starts >= 0):
+        if not (is_int(self.learning_starts) and self.learning_starts >= 0):
             raise ValueError(f"learning_starts must be an integer >= 0, got {self.learning_starts!r}")
-        if not _is_int(self.seed):
+        if not is_int(self.seed):
             raise ValueError(f"seed must be an integer, got {self.seed!r}")
         if self.buffer_size < self.n_envs:
             raise ValueError(
@@ -148,25 +149,25 @@ class DQNConfig:
             )
         if self.batch_size > self.buffer_size:
             raise ValueError(f"batch_size ({self.batch_size}) cannot exceed buffer_size ({self.buffer_size})")
-        if not (_is_float(self.gamma) and 0.0 <= self.gamma < 1.0):
+        if not (is_number(self.gamma) and 0.0 <= self.gamma < 1.0):
             raise ValueError(f"gamma must lie in [0, 1), got {self.gamma!r}")
         for name in ("learning_rate", "adam_eps", "max_grad_norm", "huber_delta"):
             value = getattr(self, name)
-            if not (_is_float(value) and value > 0):
+            if not (is_number(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
-        if not (_is_float(self.tau) and 0.0 < self.tau <= 1.0):
+        if not (is_number(self.tau) and 0.0 < self.tau <= 1.0):
             raise ValueError(f"tau must lie in (0, 1], got {self.tau!r}")
         for name in ("epsilon_start", "epsilon_end"):
             value = getattr(self, name)
-            if not (_is_float(value) and 0.0 <= value <= 1.0):
+            if not (is_number(value) and 0.0 <= value <= 1.0):
                 raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
-        if not (_is_float(self.exploration_fraction) and 0.0 <= self.exploration_fraction <= 1.0):
+        if not (is_number(self.exploration_fraction) and 0.0 <= self.exploration_fraction <= 1.0):
             raise ValueError(f"exploration_fraction must lie in [0, 1], got {self.exploration_fraction!r}")
-        if not (_is_float(self.priority_alpha) and 0.0 <= self.priority_alpha <= 1.0):
+        if not (is_number(self.priority_alpha) and 0.0 <= self.priority_alpha <= 1.0):
             raise ValueError(f"priority_alpha must lie in [0, 1], got {self.priority_alpha!r}")
-        if not (_is_float(self.priority_beta_start) and 0.0 <= self.priority_beta_start <= 1.0):
+        if not (is_number(self.priority_beta_start) and 0.0 <= self.priority_beta_start <= 1.0):
             raise ValueError(f"priority_beta_start must lie in [0, 1], got {self.priority_beta_start!r}")
-        if not (_is_float(self.priority_eps) and self.priority_eps > 0):
+        if not (is_number(self.priority_eps) and self.priority_eps > 0):
             raise ValueError(f"priority_eps must be a positive number, got {self.priority_eps!r}")
         for name in ("double_dqn", "prioritized_replay", "dense_training_traffic"):
             if not isinstance(getattr(self, name), bool):
@@ -218,11 +219,3 @@ class DQNConfig:
         first_round = -(-first // self.train_frequency) * self.train_frequency  # next multiple
         rounds = max(0, -(-(iters - first_round) // self.train_frequency))
         return rounds * self.gradient_steps
-
-
-def _is_int(value: object) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _is_float(value: object) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
+from irldrive.config import is_int, is_number
 from irldrive.irl.methods.base import IRLProblem, StateEvidence, Update, hull_final_policy
 
 if TYPE_CHECKING:  # JAX loads when the method first updates (the registry loads without it)
@@ -46,23 +47,17 @@ class DiscriminatorSettings:
     policy features (Gulrajani et al. 2017, as Discriminator-Actor-Critic uses it; 0: none)."""
 
     def __post_init__(self) -> None:
-        def count(value: object) -> bool:
-            return isinstance(value, int) and not isinstance(value, bool) and value >= 1
-
         object.__setattr__(self, "hidden", tuple(self.hidden))
-        if not self.hidden or not all(count(n) for n in self.hidden):
+        if not self.hidden or not all(is_int(n) and n >= 1 for n in self.hidden):
             raise ValueError(f"hidden must be a non-empty list of positive integers, got {list(self.hidden)}")
         for name in ("steps", "batch"):
-            if not count(getattr(self, name)):
+            if not (is_int(getattr(self, name)) and getattr(self, name) >= 1):
                 raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)!r}")
-        if isinstance(self.learning_rate, bool) or not (
-            isinstance(self.learning_rate, int | float) and self.learning_rate > 0
-        ):
+        if not (is_number(self.learning_rate) and self.learning_rate > 0):
             raise ValueError(f"learning_rate must be a positive number, got {self.learning_rate!r}")
         for name in ("weight_decay", "gradient_penalty"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, int | float) and value >= 0):
-                raise ValueError(f"{name} must be a number >= 0, got {value!r}")
+            if not (is_number(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValueError(f"{name} must be a number >= 0, got {getattr(self, name)!r}")
 
 
 @dataclass(frozen=True)
