@@ -128,8 +128,8 @@ def test_concatenate_keeps_episodes_in_order_and_refuses_other_params() -> None:
 @pytest.fixture(scope="module")
 def rollout():  # type: ignore[no-untyped-def]
     params = SimParams(max_steps=60)  # the quick runs' roads, 64 of them: their random rollout's program
-    initial = random_scenarios(jax.random.PRNGKey(0), 64, params)
-    batch = rollout_episodes(random_policy, jax.random.PRNGKey(1), initial, params)
+    initial = random_scenarios(jax.random.key(0), 64, params)
+    batch = rollout_episodes(random_policy, jax.random.key(1), initial, params)
     return batch, params
 
 

@@ -72,9 +72,9 @@ HARD = {
 @pytest.fixture(scope="module")
 def expert_batch() -> Trajectories:
     hard = stack_states(list(HARD.values()))
-    rand = random_scenarios(jax.random.PRNGKey(2024), BATCH - len(HARD), P)
+    rand = random_scenarios(jax.random.key(2024), BATCH - len(HARD), P)
     initial = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), hard, rand)
-    batch = rollout_episodes(scripted_policy(STYLE, P), jax.random.PRNGKey(7), initial, P)
+    batch = rollout_episodes(scripted_policy(STYLE, P), jax.random.key(7), initial, P)
     return Trajectories.from_episode_batch(batch, P, {"expert": "scripted"}, 2024)
 
 

@@ -44,7 +44,7 @@ class DriveSession:
         self.viewer = viewer
         self.params = params
         self.scenario = scenario
-        self.key = jax.random.PRNGKey(seed)
+        self.key = jax.random.key(seed)
         self.episode = 0
         self.collisions = 0
         self.paused = False

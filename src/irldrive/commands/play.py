@@ -39,7 +39,7 @@ class PlaySession:
         self, viewer: Viewer, q: QNetwork, params: SimParams, *, seed: int, scenario: str | None = None
     ) -> None:
         self.viewer, self.q, self.params, self.scenario = viewer, q, params, scenario
-        self.key = jax.random.PRNGKey(seed)
+        self.key = jax.random.key(seed)
         self.episode = 0
         self.collisions = 0
         self.paused = False

@@ -103,7 +103,7 @@ class RecordSession:
         self.out = Path(out)
         self.target = episodes
         self.seed = seed
-        self.key = jax.random.PRNGKey(seed)
+        self.key = jax.random.key(seed)
         self.saved: Trajectories | None = _existing(self.out, params)
         self.previously = 0 if self.saved is None else self.saved.n_episodes
         self.kept = 0

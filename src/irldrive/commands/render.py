@@ -52,7 +52,7 @@ def run_episode(
         if steps < 1:
             raise UserError(f"--steps must be >= 1, got {steps}")
         params = dataclasses.replace(params, max_steps=steps)
-    k_init, k_roll = jax.random.split(jax.random.PRNGKey(seed))
+    k_init, k_roll = jax.random.split(jax.random.key(seed))
     try:
         initial = fixed_scenario(scenario, params) if scenario else reset(k_init, params)
     except ValueError as e:

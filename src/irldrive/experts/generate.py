@@ -44,7 +44,7 @@ def scripted_demonstrations(
     if episodes < 1 or chunk < 1:
         raise ValueError(f"episodes and chunk must be >= 1, got {episodes} and {chunk}")
     policy = scripted_policy(style, params)
-    key = jax.random.PRNGKey(seed)
+    key = jax.random.key(seed)
     parts = []
     for c in range(math.ceil(episodes / chunk)):
         k_init, k_run = jax.random.split(jax.random.fold_in(key, c))
