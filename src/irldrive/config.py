@@ -138,7 +138,7 @@ def from_dict(cls: type[T], data: dict[str, Any], *, where: str) -> T:
             v = merge_tables(to_dict(default), v)
         kwargs[k] = _coerce(v, hints[k], f"{where}.{k}")
     try:
-        return cls(**kwargs)
+        return typing.cast(T, cls(**kwargs))  # `cls` is T's class: is_dataclass narrowed its type
     except ValueError as e:
         raise UserError(f"{where}: {e}") from None
 

@@ -158,7 +158,7 @@ def fit_classifier(
         k_net, n_features=params.n_features, n_actions=N_ACTIONS, hidden=tuple(hidden), n_bins=params.n_bins
     )
     optimizer = _optimizer(learning_rate)
-    opt_state = optimizer.init(net)  # type: ignore[arg-type]
+    opt_state = optimizer.init(net)
     batch = min(batch_size, m)
     n_calls = max(1, math.ceil(updates / STEPS_PER_CALL))
     bins_j, actions_j, n_rows = jnp.asarray(bins_p), jnp.asarray(actions_p), jnp.int32(m)

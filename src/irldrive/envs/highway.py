@@ -65,7 +65,7 @@ def host_info(view: kernels.HostView) -> dict[str, Any]:
 class HighwayEnv(gym.Env[np.ndarray, np.int64]):
     """The highway of the paper as a Gymnasium environment (see the module docstring)."""
 
-    # Gymnasium declares metadata as an instance attribute (mypy refuses a ClassVar here).
+    # Gymnasium declares metadata as an instance attribute (a type checker refuses a ClassVar here).
     metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": 10}  # noqa: RUF012
 
     def __init__(

@@ -62,7 +62,7 @@ def batched_info(view: kernels.HostView, collision: np.ndarray) -> dict[str, Any
 class HighwayVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     """num_envs roads of `HighwayEnv`, stepped together in one jitted call (see the module docstring)."""
 
-    # Gymnasium declares metadata as an instance attribute (mypy refuses a ClassVar here).
+    # Gymnasium declares metadata as an instance attribute (a type checker refuses a ClassVar here).
     metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}  # noqa: RUF012
 
     def __init__(

@@ -109,7 +109,7 @@ def policies_of(method: str, config: ExperimentConfig) -> tuple[str, ...]:
         return (AS_LEARNED,)
     if method == TRUE_REWARD:
         return (RETRAINED,)
-    method_config = replace(config, irl=replace(config.irl, method=method))  # type: ignore[arg-type]
+    method_config = replace(config, irl=replace(config.irl, method=method))
     single = irl_method(method_config).has_single_reward(config.irl.final_policy)
     return (RETRAINED, LOOP) if single else (LOOP,)
 

@@ -55,6 +55,11 @@ class Estimate(NamedTuple):
 MuEstimator = Callable[[P, int], Estimate | tuple[np.ndarray, np.ndarray, float]]
 """(policy, i) -> its Estimate (or the tuple (mu, stderr, collision rate))."""
 
+
+def _as_estimate(value: Estimate | tuple[np.ndarray, np.ndarray, float]) -> Estimate:
+    return value if isinstance(value, Estimate) else Estimate(*value)
+
+
 __all__ = ["Estimate", "IRLHistory", "IRLResult", "apprenticeship_learning", "final_policy", "unit_reward"]
 
 
@@ -177,7 +182,7 @@ def apprenticeship_learning(
         if initial_policy is None:
             raise ValueError("apprenticeship_learning needs initial_policy (pi(0)) or a history")
         t0 = time.perf_counter()
-        estimate0 = Estimate(*estimate_mu(initial_policy, 0))
+        estimate0 = _as_estimate(estimate_mu(initial_policy, 0))
         history = IRLHistory(
             mu_expert=mu_e, mus=[], mu_ses=[], ws=[], ts=[], method_state=None, seconds=[], collision_rates=[]
         )
@@ -195,7 +200,7 @@ def apprenticeship_learning(
         i = history.done + 1
         t0 = time.perf_counter()
         policy = rl_step(i, method.reward(history.ws[-1]))
-        estimate = Estimate(*estimate_mu(policy, i))
+        estimate = _as_estimate(estimate_mu(policy, i))
         mu, crash = estimate.mu, estimate.collision_rate
         record(history, estimate, started=t0)
         policies[i] = policy

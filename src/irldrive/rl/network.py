@@ -67,7 +67,7 @@ class QNetwork(eqx.Module):
     @property
     def hidden(self) -> tuple[int, ...]:
         """Widths of the hidden layers."""
-        return tuple(int(layer.out_features) for layer in self.layers[:-1])  # type: ignore[arg-type]
+        return tuple(int(layer.out_features) for layer in self.layers[:-1])
 
     def q_values(self, features: jax.Array) -> jax.Array:
         """The dense forward pass: (..., n_features) float32 -> (..., n_actions) float32."""

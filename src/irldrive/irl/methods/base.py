@@ -10,7 +10,7 @@ is the loop's initial (random) policy's, which no final policy includes.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, ClassVar, NamedTuple, Protocol
 
 import numpy as np
@@ -75,20 +75,12 @@ class IRLMethod(Protocol):
     """One IRL method. Implement these four members in a module of `irldrive.irl.methods` as a frozen
     dataclass whose one field is an `IRLProblem`, and add it to the registry there."""
 
-    @property
-    def name(self) -> str:
-        """Its key in the registry (`irl.method`)."""
-        ...
-
-    @property
-    def label(self) -> str:
-        """A short name for tables and figures."""
-        ...
-
-    @property
-    def uses_states(self) -> bool:
-        """Whether `update` needs `visits` (the states behind the mus)."""
-        ...
+    name: ClassVar[str]
+    """Its key in the registry (`irl.method`)."""
+    label: ClassVar[str]
+    """A short name for tables and figures."""
+    uses_states: ClassVar[bool]
+    """Whether `update` needs `visits` (the states behind the mus)."""
 
     def update(
         self,
@@ -167,10 +159,11 @@ def hull_final_policy(*, mu_expert: np.ndarray, mus: Sequence[np.ndarray], choic
     raise ValueError(f"unknown final policy {choice!r} (known: {', '.join(FINAL_CHOICES)})")
 
 
+@dataclass(frozen=True)
 class LinearMethod:
-    """What the linear methods share by inheritance: the reward w / ||w|| · phi, no states."""
+    """What the linear methods share by inheritance: the problem, the reward w / ||w|| · phi, no states."""
 
-    problem: IRLProblem
+    problem: IRLProblem = field(default_factory=IRLProblem)
     uses_states: ClassVar[bool] = False
 
     def reward(self, w: np.ndarray) -> StateReward:

@@ -11,12 +11,12 @@ programme over all the mus again.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
-from irldrive.irl.methods.base import HullFinalPolicy, IRLProblem, StateEvidence, Update, nearest_mixture
+from irldrive.irl.methods.base import HullFinalPolicy, StateEvidence, Update, nearest_mixture
 
 
 def max_margin_update(*, mu_expert: np.ndarray, mus: Sequence[np.ndarray]) -> Update:
@@ -31,7 +31,6 @@ def max_margin_update(*, mu_expert: np.ndarray, mus: Sequence[np.ndarray]) -> Up
 class MaxMargin(HullFinalPolicy):
     """Abbeel & Ng's max-margin method; its final policy is chosen as `choice` says (`FINAL_CHOICES`)."""
 
-    problem: IRLProblem = field(default_factory=IRLProblem)
     name: ClassVar[str] = "max_margin"
     label: ClassVar[str] = "max-margin"
 

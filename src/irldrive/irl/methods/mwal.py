@@ -28,12 +28,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
-from irldrive.irl.methods.base import IRLProblem, LinearMethod, StateEvidence, Update
+from irldrive.irl.methods.base import LinearMethod, StateEvidence, Update
 
 
 def mwal_beta(*, n_features: int, n_iterations: int) -> float:
@@ -121,7 +121,6 @@ class MWAL(LinearMethod):
     """Syed & Schapire's MWAL over (phi, 1 - phi); its final policy is always the uniform mixture of
     its rounds (its guarantee is for that mixture), whatever `choice` says."""
 
-    problem: IRLProblem = field(default_factory=IRLProblem)
     name: ClassVar[str] = "mwal"
     label: ClassVar[str] = "MWAL"
 

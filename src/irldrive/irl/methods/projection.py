@@ -13,12 +13,12 @@ state between updates.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
-from irldrive.irl.methods.base import HullFinalPolicy, IRLProblem, StateEvidence, Update
+from irldrive.irl.methods.base import HullFinalPolicy, StateEvidence, Update
 
 
 def projection_step(*, mu_expert: np.ndarray, mu_bar: np.ndarray, mu_new: np.ndarray) -> np.ndarray:
@@ -47,7 +47,6 @@ def projection_update(
 class Projection(HullFinalPolicy):
     """The paper's Algorithm 1; its final policy is chosen as `choice` says (`FINAL_CHOICES`)."""
 
-    problem: IRLProblem = field(default_factory=IRLProblem)
     name: ClassVar[str] = "projection"
     label: ClassVar[str] = "projection"
 
