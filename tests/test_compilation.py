@@ -5,6 +5,7 @@ cost a cold `irldrive reproduce` several hundred compilations. These tests count
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -17,7 +18,10 @@ from irldrive.eval.collisions import struck_car
 from irldrive.rl.config import DQNConfig
 from irldrive.rl.dqn import init_train_state
 from irldrive.rl.network import init_q_network
+from irldrive.sim.core import reset
+from irldrive.sim.dense_traffic import harder_traffic
 from irldrive.sim.params import SimParams
+from irldrive.sim.rollout import random_policy, rollout_episodes
 from irldrive.sim.scenarios import random_scenarios
 
 
@@ -57,6 +61,25 @@ def test_random_scenarios_is_one_program() -> None:
     assert programs.count("jit(_random_scenarios)") == 1
     assert len(programs) <= 4, programs  # with the key's own small programs
     assert _count(lambda: random_scenarios(jax.random.key(1), 11, params)) == []
+
+
+def test_worlds_that_differ_only_in_data_fields_share_one_program_and_draw_their_own_roads() -> None:
+    base = SimParams(max_cars=1, max_steps=12)  # the shape of the test above
+    worlds = [base, harder_traffic(base), dataclasses.replace(base, lane_width=4.5)]
+    with compilations() as programs:
+        for params in worlds:
+            roads = random_scenarios(jax.random.key(3), 64, params)
+            jax.block_until_ready(rollout_episodes(random_policy, jax.random.key(4), roads, params))
+    assert programs.count("jit(_random_scenarios)") <= 1 and programs.count("jit(rollout_episodes)") <= 1
+    # Each world's roads are those of the simulator compiled for that world alone.
+    for params in worlds[1:]:
+        alone = jax.jit(lambda k, p=params: jax.vmap(lambda r: reset(r, p))(jax.random.split(k, 64)))
+        for got, want in zip(
+            random_scenarios(jax.random.key(3), 64, params), alone(jax.random.key(3)), strict=True
+        ):
+            np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+    wide = random_scenarios(jax.random.key(3), 64, worlds[2])
+    assert set(np.round(np.asarray(wide.ego_y), 4)) <= {2.25, 6.75, 11.25}  # the centres of 4.5 m lanes
 
 
 def test_a_fresh_session_state_is_a_handful_of_programs() -> None:

@@ -67,13 +67,17 @@ def test_how_a_session_is_cut_into_chunks_changes_nothing():
     _assert_same(one.state, two.state)
 
 
-def test_a_new_w_or_budget_reuses_the_compiled_chunk():
+def test_a_new_w_budget_or_world_of_other_data_reuses_the_compiled_chunk():
     train(SMALL, W, PARAMS)
     traces = dqn.TRACE_COUNTS["chunk"]
     other_w = np.random.default_rng(0).normal(size=PARAMS.n_features).astype(np.float32)
     result = train(dataclasses.replace(SMALL, seed=3, total_steps=400), other_w, PARAMS)
     assert dqn.TRACE_COUNTS["chunk"] == traces
     assert int(result.state.step) * SMALL.n_envs == 400
+    # A wider lane and slower traffic are data of the program (SimParams.DATA_FIELDS), not structure.
+    wide = dataclasses.replace(PARAMS, lane_width=4.5, car_speed_min=6.0, car_speed_max=9.0)
+    train(dataclasses.replace(SMALL, total_steps=400), W, wide)
+    assert dqn.TRACE_COUNTS["chunk"] == traces
 
 
 def test_killed_and_resumed_run_equals_the_uninterrupted_run(tmp_path):

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from functools import partial
 from pathlib import Path
 from typing import NamedTuple
 
@@ -74,7 +73,7 @@ def _padded_rollout(
     return out if padded == n else jax.tree.map(lambda a: a[:n], out)
 
 
-@partial(jax.jit, static_argnames=("params",))
+@jax.jit
 def _rollout_greedy(q: QNetwork, key: jax.Array, initial: SimState, params: SimParams) -> EpisodeBatch:
     return rollout_episodes(greedy_policy(q), key, initial, params)
 

@@ -121,7 +121,7 @@ def init_train_state(
 
 # One compiled program per config and simulator: op by op, the roads' resets and the empty buffers
 # would compile a few hundred small programs in every process.
-@functools.partial(jax.jit, static_argnums=(3, 4))
+@functools.partial(jax.jit, static_argnums=(3,))
 def _fresh_train_state(
     online: QNetwork, k_env: jax.Array, k_run: jax.Array, config: DQNConfig, params: SimParams
 ) -> TrainState:
@@ -430,13 +430,18 @@ ChunkFn = Callable[[TrainState, StateReward, jax.Array], tuple[TrainState, Chunk
 
 def chunk_function(config: DQNConfig, params: SimParams) -> ChunkFn:
     """The compiled chunk `(state, reward (a StateReward), budget () int32) -> (state, metrics)`:
-    config.chunk_iterations vector steps in a `lax.scan`, their metrics summed."""
-    return _chunk_function(_compile_key(config), params)
+    config.chunk_iterations vector steps in a `lax.scan`, their metrics summed. The simulator
+    parameters are an argument of the program, so that worlds differing only in their data fields
+    (`irldrive.sim.params.DATA_FIELDS`) share it."""
+    compiled = _chunk_function(_compile_key(config))
+    return lambda state, reward, budget: compiled(state, reward, budget, params)
 
 
 @functools.lru_cache(maxsize=8)
-def _chunk_function(config: DQNConfig, params: SimParams) -> ChunkFn:
-    def chunk(state: TrainState, reward: StateReward, budget: jax.Array) -> tuple[TrainState, ChunkMetrics]:
+def _chunk_function(config: DQNConfig) -> Callable[..., tuple[TrainState, ChunkMetrics]]:
+    def chunk(
+        state: TrainState, reward: StateReward, budget: jax.Array, params: SimParams
+    ) -> tuple[TrainState, ChunkMetrics]:
         TRACE_COUNTS["chunk"] += 1
 
         def body(

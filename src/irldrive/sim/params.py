@@ -1,9 +1,20 @@
-"""SimParams: every constant of the simulator, frozen and hashable (a static argument of `jax.jit`)."""
+"""SimParams: every constant of the simulator, frozen and hashable.
+
+It is also a JAX pytree whose leaves are the `DATA_FIELDS` (the lane width and the traffic's
+densities, speeds and distances), the rest its static structure. Passed to a compiled function as an
+ordinary argument, one compilation serves every value of those fields: the worlds of a transfer
+study, the harder traffic of a benchmark, the dense traffic of training. The other fields shape the
+program (counts, angles) or are folded into tables computed on the host in float64 (the motion per
+action, the sensors' bins), so each of their values compiles its own.
+"""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from typing import Any
+
+import jax
 
 # Sensor 0 straight ahead; 1..6 at 15..90 degrees to the right (negative angles, y points left);
 # 7..12 at 15..90 degrees to the left.
@@ -13,6 +24,18 @@ DEFAULT_SENSOR_ANGLES_DEG: tuple[float, ...] = (
     15.0, 30.0, 45.0, 60.0, 75.0, 90.0,
 )  # fmt: skip
 
+
+DATA_FIELDS: tuple[str, ...] = (
+    "lane_width",
+    "car_speed_min",
+    "car_speed_max",
+    "spawn_probability",
+    "initial_min_ahead",
+    "respawn_min_fraction",
+    "respawn_behind",
+)
+"""The fields that are a compiled program's data, not its structure (the module docstring). Inside
+a traced function they are float32 tracers: use them in jnp arithmetic only."""
 
 SENSOR_TARGETS = ("all", "cars", "walls")
 """What a sensor's ray may stop at (`SimParams.sensor_targets`)."""
@@ -158,6 +181,8 @@ class SimParams:
             raise ValueError(
                 f"SimParams.car_width ({self.car_width}) must be smaller than lane_width ({self.lane_width})"
             )
+        for name in DATA_FIELDS:  # an int would be a program of its own, with integer arithmetic
+            object.__setattr__(self, name, float(getattr(self, name)))
 
     @property
     def road_width(self) -> float:
@@ -199,3 +224,22 @@ class SimParams:
             value = getattr(self, f.name)
             out[f.name] = list(value) if isinstance(value, tuple) else value
         return out
+
+
+_STATIC_FIELDS = tuple(f.name for f in fields(SimParams) if f.name not in DATA_FIELDS)
+
+
+def _flatten(params: SimParams) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
+    return tuple(getattr(params, n) for n in DATA_FIELDS), tuple(getattr(params, n) for n in _STATIC_FIELDS)
+
+
+def _unflatten(static: tuple[Any, ...], data: tuple[Any, ...]) -> SimParams:
+    # Not through __init__: inside a trace the data fields are tracers, which __post_init__ cannot
+    # check (they were checked when the concrete instance was made).
+    params = object.__new__(SimParams)
+    for name, value in (*zip(_STATIC_FIELDS, static, strict=True), *zip(DATA_FIELDS, data, strict=True)):
+        object.__setattr__(params, name, value)
+    return params
+
+
+jax.tree_util.register_pytree_node(SimParams, _flatten, _unflatten)

@@ -51,7 +51,7 @@ class EpisodeBatch(NamedTuple):
     """(E,) int32: steps taken (the last state is s_length)."""
 
 
-@partial(jax.jit, static_argnames=("policy", "params"))
+@partial(jax.jit, static_argnames=("policy",))
 def rollout_episodes(policy: Policy, key: jax.Array, initial: SimState, params: SimParams) -> EpisodeBatch:
     """Run one episode from each initial state (a batched SimState with E roads) to its end.
 

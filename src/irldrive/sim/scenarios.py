@@ -92,9 +92,9 @@ def random_scenarios(key: jax.Array, n: int, params: SimParams) -> SimState:
     return jax.tree.map(lambda a: np.asarray(a)[:n], roads)
 
 
-# Compiled (once per multiple of SCENARIO_BATCH and params): run op by op, the reset's few hundred
+# Compiled (once per multiple of SCENARIO_BATCH and simulator structure): run op by op, the reset's few hundred
 # small operations would each compile a program of their own in every process.
-@partial(jax.jit, static_argnums=(1, 2))
+@partial(jax.jit, static_argnums=(1,))
 def _random_scenarios(key: jax.Array, n: int, params: SimParams) -> SimState:
     return jax.vmap(lambda k: reset(k, params))(jax.random.split(key, n))
 
