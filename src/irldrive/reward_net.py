@@ -91,7 +91,8 @@ def load_reward_net(path: Path | str, *, n_features: int | None = None) -> Rewar
             )
         n_features_stored, n_bins = int(meta["n_features"]), int(meta["n_bins"])
         hidden = tuple(int(h) for h in meta["hidden"])
-    except (ValueError, OSError, KeyError, TypeError, zipfile.BadZipFile, json.JSONDecodeError) as e:
+    # (json's JSONDecodeError is a ValueError)
+    except (ValueError, OSError, KeyError, TypeError, zipfile.BadZipFile) as e:
         raise UserError(f"{path}: not a readable reward network ({e})") from None
     if n_features is not None and n_features_stored != n_features:
         raise UserError(f"{path}: a reward of {n_features_stored} features, expected {n_features}")

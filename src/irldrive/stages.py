@@ -25,7 +25,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator
 from pathlib import Path
 from typing import Any
 
@@ -211,7 +211,7 @@ class FinalAgentBeside:
 @contextlib.contextmanager
 def final_agent_beside(
     config: ExperimentConfig, run: Path | str, *, enabled: bool = True
-) -> Iterator[FinalAgentBeside | None]:
+) -> Generator[FinalAgentBeside | None]:
     """`FinalAgentBeside.start` (None where it cannot help, or not `enabled`), stopped on the way out."""
     beside = FinalAgentBeside.start(config, run) if enabled else None
     try:

@@ -68,7 +68,8 @@ def _read_npz(path: Path, expected_format: str) -> tuple[dict[str, Any], dict[st
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
         meta = json.loads(str(arrays.pop("meta")))
-    except (ValueError, OSError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as e:
+    # (json's JSONDecodeError is a ValueError)
+    except (ValueError, OSError, KeyError, zipfile.BadZipFile) as e:
         raise UserError(f"{path}: not a readable irldrive file ({e})") from None
     found = meta.get("format") if isinstance(meta, dict) else None
     if found != expected_format:
