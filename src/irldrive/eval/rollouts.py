@@ -2,8 +2,9 @@
 
 `greedy_policy(q)` is a plain `irldrive.sim.rollout.Policy`. Passed to `rollout_episodes` it becomes a
 static argument, so each new network compiles the rollout again; `rollout_greedy` takes the network as
-an array argument instead and compiles once per simulator structure (the data fields of `SimParams`
-are arguments too) and multiple of `ROLLOUT_BATCH` roads (the IRL loop's mu estimates, the validations and the evaluations share it).
+an array argument instead, as the data fields of `SimParams` are, and compiles once per simulator
+structure and multiple of `ROLLOUT_BATCH` roads (the IRL loop's mu estimates, the validations and the
+evaluations share it).
 """
 
 from __future__ import annotations

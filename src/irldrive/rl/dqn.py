@@ -119,7 +119,7 @@ def init_train_state(
     return _fresh_train_state(online, k_env, k_run, _compile_key(config), params)
 
 
-# One compiled program per config and simulator: op by op, the roads' resets and the empty buffers
+# One compiled program per config and simulator structure: op by op, the roads' resets and the empty buffers
 # would compile a few hundred small programs in every process.
 @functools.partial(jax.jit, static_argnums=(3,))
 def _fresh_train_state(

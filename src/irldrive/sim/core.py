@@ -1,4 +1,5 @@
-"""reset and step: the simulator's pure functions (jit them with params as an argument or static, vmap them for batches).
+"""reset and step: the simulator's pure functions (jit them with params as an argument or static, vmap
+them for batches).
 
 Order inside a step: the agent moves (single-track model), the other cars move, collisions are tested
 at the new positions, cars left behind respawn ahead, then the sensors read the new state.
